@@ -1,0 +1,37 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'gear_rig_sim'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/launch', glob('launch/*.py')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='gear_rig_sim maintainers',
+    maintainer_email='maintainers@gear-rig-sim.invalid',
+    description='A virtual spur-gear test rig with optional one-way clutches, as ROS 2 nodes.',
+    license='Apache-2.0',
+    extras_require={'test': ['pytest']},
+    # Keep this a literal dict: test/test_package.py reads it with ast.literal_eval.
+    entry_points={
+        'console_scripts': [
+            'sim_node = gear_rig_sim.sim_node:main',
+            'sweep_node = gear_rig_sim.sweep_node:main',
+            'recorder_node = gear_rig_sim.recorder_node:main',
+            'batch_sweep = gear_rig_sim.batch_sweep:main',
+            'replay = gear_rig_sim.replay:main',
+            'paper_study = gear_rig_sim.paper_study:main',
+            'demo = gear_rig_sim.demo:main',
+            'recover = gear_rig_sim.recorder_node:recover_main',
+        ],
+    },
+)
