@@ -1,0 +1,5 @@
+"""The physics core of the rig: no ROS in here, so it can be tested, benchmarked and batch-swept alone."""
+from .gear_pair import GearPair
+from .params import PARAMETERS, ParameterError
+
+__all__ = ['GearPair', 'PARAMETERS', 'ParameterError']

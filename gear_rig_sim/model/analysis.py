@@ -1,0 +1,67 @@
+"""Jumps, multi-valued bands and peaks of a swept ODTE curve (shared by batch_sweep, sweep_node
+and the paper study)."""
+from __future__ import annotations
+
+import numpy as np
+
+#: Neighbouring points whose ODTE differs by more than this factor are a jump.
+JUMP_RATIO = 1.5
+#: The branches differ where their ODTE differs by more than this fraction of the smaller.
+BAND_TOLERANCE = 0.2
+
+
+def branch(rows, direction, key='odte_m'):
+    """(frequencies, values) of one direction, in the order the sweep ran."""
+    pts = [r for r in rows if r['direction'] == direction and r.get('status', 'ok') == 'ok']
+    return (np.array([r['mesh_frequency_hz'] for r in pts]),
+            np.array([r[key] for r in pts]))
+
+
+def find_jumps(freqs, values, ratio=JUMP_RATIO):
+    """Jumps between neighbouring points, in sweep order: dicts with from/to frequency and ratio."""
+    jumps = []
+    for i in range(1, len(values)):
+        a, b = values[i - 1], values[i]
+        if a > 0 and b > 0:
+            q = b / a
+            if q > ratio or q < 1.0 / ratio:
+                jumps.append({'from_hz': float(freqs[i - 1]), 'to_hz': float(freqs[i]),
+                              'odte_before_m': float(a), 'odte_after_m': float(b),
+                              'ratio': float(q), 'kind': 'up' if q > 1 else 'down'})
+    return jumps
+
+
+def multivalued_band(rows, tolerance=BAND_TOLERANCE, key='odte_m'):
+    """Where the up and down branches differ by more than ``tolerance`` (relative): [lo, hi] Hz."""
+    fu, vu = branch(rows, 'up', key)
+    fd, vd = branch(rows, 'down', key)
+    if len(fu) == 0 or len(fd) == 0:
+        return None
+    down = {round(f, 6): v for f, v in zip(fd, vd)}
+    differing = []
+    for f, v in zip(fu, vu):
+        w = down.get(round(f, 6))
+        if w is None:
+            continue
+        lo = min(v, w)
+        if lo > 0 and abs(v - w) / lo > tolerance:
+            differing.append(f)
+    if not differing:
+        return None
+    return [float(min(differing)), float(max(differing))]
+
+
+def summarize(rows, jump_ratio=JUMP_RATIO, band_tolerance=BAND_TOLERANCE) -> dict:
+    """The sweep summary: jumps per direction, the multi-valued band and each branch's peak."""
+    out = {'jump_ratio_threshold': jump_ratio, 'band_tolerance': band_tolerance,
+           'points': len(rows), 'jumps': {}, 'peaks': {}}
+    for d in ('up', 'down'):
+        f, v = branch(rows, d)
+        if len(f) == 0:
+            continue
+        out['jumps'][d] = find_jumps(f, v, jump_ratio)
+        i = int(np.argmax(v))
+        out['peaks'][d] = {'mesh_frequency_hz': float(f[i]), 'odte_m': float(v[i])}
+    out['multivalued_band_hz'] = multivalued_band(rows, band_tolerance)
+    out['faults'] = [r['status'] for r in rows if r.get('status', 'ok') != 'ok']
+    return out
