@@ -76,7 +76,7 @@ bench: build
 	fi
 
 clean:
-	rm -rf build install log .pytest_cache *.egg-info
+	rm -rf build install log .pytest_cache *.egg-info $(EDITABLE_STAMP)
 	find . -path ./.venv -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +
 
 distclean: clean
