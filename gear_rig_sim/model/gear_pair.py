@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any, Mapping
 
 import numpy as np
@@ -224,15 +225,24 @@ def _tableau(method: str):
     return a, b
 
 
-def amplification(method: str, z: np.ndarray) -> np.ndarray:
-    """|R(z)| of the explicit scheme: R(z) = 1 + z b^T (I - z A)^-1 1, for an array of z."""
+@lru_cache(maxsize=None)
+def stability_polynomial(method: str) -> np.ndarray:
+    """Coefficients (highest power first) of R(z) = 1 + z b^T (I - z A)^-1 1 = sum_j b^T A^(j-1) 1 z^j.
+
+    A is strictly lower triangular for an explicit scheme, so the series ends at z^s.
+    """
     a, b = _tableau(method)
-    s = len(b)
-    out = np.empty(len(z))
-    for i, zi in enumerate(np.atleast_1d(z)):
-        stage = np.linalg.solve(np.eye(s) - zi * a, np.ones(s))
-        out[i] = abs(1.0 + zi * b @ stage)
-    return out
+    coeffs = [1.0]
+    v = np.ones(len(b))
+    for _ in range(len(b)):
+        coeffs.append(float(b @ v))
+        v = a @ v
+    return np.array(coeffs[::-1])
+
+
+def amplification(method: str, z) -> np.ndarray:
+    """|R(z)| of the explicit scheme for an array of z."""
+    return np.abs(np.polyval(stability_polynomial(method), np.asarray(z)))
 
 
 def stable_dt_limit(v: Mapping[str, Any]) -> tuple[float, float]:
