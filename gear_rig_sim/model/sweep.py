@@ -172,7 +172,9 @@ def write_csv(rows: list[dict], path) -> None:
         w = csv.DictWriter(fh, fieldnames=CSV_COLUMNS, extrasaction='ignore')
         w.writeheader()
         for r in rows:
-            w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
+            # float(v): numpy 2 spells repr(np.float64(x)) 'np.float64(x)'; repr of a Python
+            # float is the shortest text that reads back to the same double
+            w.writerow({k: (repr(float(v)) if isinstance(v, float) else v) for k, v in r.items()})
 
 
 def read_csv(path) -> list[dict]:
@@ -185,7 +187,7 @@ def read_csv(path) -> list[dict]:
                 if k in ('direction', 'status'):
                     row[k] = v
                 elif k == 'point' or k.endswith('_events'):
-                    row[k] = int(v)
+                    row[k] = float(v) if v == 'nan' else int(v)   # a fault row has NaN counts
                 else:
                     row[k] = float(v)
             out.append(row)
