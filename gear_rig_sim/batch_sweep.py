@@ -1,0 +1,360 @@
+"""``batch_sweep``: offline speed sweeps of the rig from the command line, without ROS.
+
+One sweep (the default), or several independent cases run in parallel::
+
+    batch_sweep --clutch-config CB --excitation driver --out cb.csv
+    batch_sweep --f-start 2000 --f-stop 3200 --ratio 1.02 \\
+        --case nc:clutch_config=NC --case cb:clutch_config=CB --jobs 2 --out study.csv
+
+Each sweep writes a CSV (one row per point, the columns of ``sweep.CSV_COLUMNS``) and a JSON
+summary (``analysis.summarize``: jumps, the multi-valued band and peaks, plus every input). With
+``--case NAME:...`` the files are ``<out-stem>_<NAME>.csv`` and ``.json``.
+
+Exit codes: 0 done; 1 a sweep hit a numerical fault (its rows up to and including the fault row
+are written); 2 bad input (nothing is written).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import re
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+from .model.analysis import summarize
+from .model.params import MODEL_PARAMETERS, BY_NAME, ParameterError, parse_assignment
+from .model.sweep import DIRECTIONS, SweepSpec, run_many, run_sweep, sweep_plan, write_csv
+
+PROG = 'batch_sweep'
+DEFAULT_OUT = 'batch_sweep.csv'
+
+#: sweep settings (not model parameters), with their types, as --case keys and error names
+SWEEP_KEYS = {'f_start': float, 'f_stop': float, 'ratio': float, 'direction': str,
+              'settle_steps': int, 'average_steps': int}
+
+#: model parameters that a sweep sets itself, so --set cannot
+NOT_SETTABLE = {
+    'mesh_frequency': 'set by the sweep grid (--f-start, --f-stop, --ratio)',
+    'speed_ramp_rate': 'has no effect in batch_sweep: each point steps to its frequency',
+}
+
+CASE_NAME = re.compile(r'^[A-Za-z0-9][A-Za-z0-9_.-]*$')
+
+
+class UsageError(Exception):
+    """argparse's own complaint (unknown option, missing value)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise UsageError(message)
+
+
+def _epilog() -> str:
+    lines = ['model parameters for --set and --case (name [unit] default):']
+    for p in MODEL_PARAMETERS:
+        if p.name in NOT_SETTABLE:
+            continue
+        unit = '' if p.unit in ('-', '') else f' [{p.unit}]'
+        lines.append(f'  {p.name}{unit} {p.default!r}')
+    lines += ['', 'sweep keys for --case: ' + ', '.join(SWEEP_KEYS),
+              '', 'exit status: 0 ok, 1 numerical fault (rows so far written), 2 bad input']
+    return '\n'.join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    d = SweepSpec()
+    ap = _Parser(prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
+                 description='Offline up/down speed sweep of the gear rig; writes a CSV of '
+                             'window statistics per point and a JSON summary.',
+                 epilog=_epilog())
+    # everything is read as text and checked by the parameter table, so that every bad value
+    # is reported the same way: "batch_sweep: error: <param>: <reason>"
+    m = ap.add_argument_group('model (shorthands for --set)')
+    m.add_argument('--clutch-config', metavar='{NC,CI,CO,CB}', help='one-way clutches (default NC)')
+    m.add_argument('--excitation', metavar='{none,driver,load,both}',
+                   help='where the periodic excitation enters (default none)')
+    m.add_argument('--amplitude', metavar='M', help='excitation amplitude, m (default 3e-6)')
+    m.add_argument('--dt', metavar='S', help='integration step, s (default 1e-5)')
+    m.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                   help='any model parameter, by the names sim_node declares (repeatable)')
+    s = ap.add_argument_group('sweep')
+    s.add_argument('--f-start', metavar='HZ', help=f'first mesh frequency, Hz (default {d.f_start:g})')
+    s.add_argument('--f-stop', metavar='HZ', help=f'last mesh frequency, Hz (default {d.f_stop:g})')
+    s.add_argument('--ratio', metavar='R', help=f'ratio between neighbouring points (default {d.ratio:g})')
+    s.add_argument('--direction', metavar='{' + ','.join(DIRECTIONS) + '}',
+                   help=f'sweep direction (default {d.direction})')
+    s.add_argument('--settle-steps', metavar='N',
+                   help=f'steps discarded after each speed change (default {d.settle_steps})')
+    s.add_argument('--average-steps', metavar='N',
+                   help=f'steps in each measured window (default {d.average_steps})')
+    o = ap.add_argument_group('output and cases')
+    o.add_argument('--out', metavar='FILE.csv', default=DEFAULT_OUT,
+                   help=f'CSV to write (default ./{DEFAULT_OUT})')
+    o.add_argument('--summary', metavar='FILE.json',
+                   help='JSON summary to write (default: the CSV path with .json)')
+    o.add_argument('--case', action='append', default=[], metavar='NAME:KEY=VAL,KEY=VAL',
+                   help='an independent sweep: the settings above plus these overrides '
+                        '(model parameters or sweep keys); repeatable, run in parallel, '
+                        'written to <out-stem>_<NAME>.csv')
+    o.add_argument('--jobs', metavar='N',
+                   help='processes for --case sweeps (default: one per core); a single '
+                        'sweep is sequential by nature (each point starts from the last)')
+    return ap
+
+
+def _number(name: str, text: str, kind: type) -> Any:
+    text = text.strip()
+    try:
+        if kind is int:
+            f = float(text)                 # 1e5 steps is a whole number too
+            if not f.is_integer():
+                raise ValueError
+            v = int(text) if text.lstrip('+-').isdigit() else int(f)
+        else:
+            v = kind(text)
+    except (ValueError, OverflowError):
+        raise ParameterError(name, f'cannot read {text!r} as {kind.__name__}') from None
+    if kind is float and not math.isfinite(v):
+        raise ParameterError(name, f'{v} is not a finite number')
+    return v
+
+
+def _model_assignment(text: str) -> tuple[str, Any]:
+    name, value = parse_assignment(text)
+    if BY_NAME[name].group != 'model':
+        raise ParameterError(name, 'is a sim_node setting, not a model parameter')
+    if name in NOT_SETTABLE:
+        raise ParameterError(name, NOT_SETTABLE[name])
+    return name, value
+
+
+def _parse_case(text: str) -> tuple[str, dict, dict]:
+    """``NAME:KEY=VAL,KEY=VAL`` -> (name, model overrides, sweep overrides)."""
+    name, _, body = text.partition(':')
+    name = name.strip()
+    if not CASE_NAME.match(name):
+        raise ParameterError('case', f'{name!r} is not a case name (letters, digits, _ . -)')
+    values, sweep = {}, {}
+    for item in filter(None, (x.strip() for x in body.split(','))):
+        key = item.split('=', 1)[0].strip()
+        if key in SWEEP_KEYS:
+            if '=' not in item:
+                raise ParameterError(key, 'expected KEY=VALUE')
+            sweep[key] = _number(key, item.split('=', 1)[1], SWEEP_KEYS[key])
+        else:
+            k, v = _model_assignment(item)
+            values[k] = v
+    return name, values, sweep
+
+
+def _settings(args) -> tuple[dict, dict]:
+    """Model overrides and sweep settings from the options, checked one by one."""
+    values: dict[str, Any] = {}
+    for text in args.set:
+        k, v = _model_assignment(text)
+        values[k] = v
+    for opt, name in (('clutch_config', 'clutch_config'), ('excitation', 'excitation'),
+                      ('amplitude', 'excitation_amplitude'), ('dt', 'dt')):
+        raw = getattr(args, opt)
+        if raw is None:
+            continue
+        k, v = _model_assignment(f'{name}={raw}')
+        if k in values and values[k] != v:
+            raise ParameterError(k, f'given twice, as --{opt.replace("_", "-")} and --set')
+        values[k] = v
+    sweep: dict[str, Any] = {}
+    for key, kind in SWEEP_KEYS.items():
+        raw = getattr(args, key)
+        if raw is not None:
+            sweep[key] = _number(key, raw, kind)
+    return values, sweep
+
+
+def _out_paths(out: str, summary: str | None, case: str | None) -> tuple[Path, Path]:
+    csv_path = Path(out)
+    json_path = Path(summary) if summary else csv_path.with_suffix('.json')
+    if case is not None:
+        csv_path = csv_path.with_name(f'{csv_path.stem}_{case}{csv_path.suffix or ".csv"}')
+        json_path = json_path.with_name(f'{json_path.stem}_{case}{json_path.suffix or ".json"}')
+    for name, p in (('out', csv_path), ('summary', json_path)):
+        parent = p.parent if str(p.parent) else Path('.')
+        if not parent.is_dir():
+            raise ParameterError(name, f'directory {str(parent)!r} does not exist')
+        if p.is_dir():
+            raise ParameterError(name, f'{str(p)!r} is a directory')
+    if csv_path.resolve() == json_path.resolve():
+        raise ParameterError('summary', 'is the same file as the CSV')
+    return csv_path, json_path
+
+
+class _Job:
+    def __init__(self, name, spec, csv_path, json_path):
+        self.name, self.spec, self.csv_path, self.json_path = name, spec, csv_path, json_path
+        self.model = spec.check()           # every ParameterError surfaces here, before any run
+        self.points = len(sweep_plan(spec.f_start, spec.f_stop, spec.ratio, spec.direction))
+
+
+def plan_jobs(args) -> list[_Job]:
+    values, sweep = _settings(args)
+    cases = [_parse_case(c) for c in args.case]
+    names = [c[0] for c in cases]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise ParameterError('case', f'name {sorted(dup)[0]!r} given twice')
+    if not cases:
+        cases = [(None, {}, {})]
+    jobs = []
+    seen: dict[Path, str] = {}
+    for name, cv, cs in cases:
+        spec = SweepSpec(values={**values, **cv}, label=name or '', **{**sweep, **cs})
+        csv_path, json_path = _out_paths(args.out, args.summary, name)
+        for p in (csv_path, json_path):
+            if p.resolve() in seen:
+                raise ParameterError('case', f'{name!r} and {seen[p.resolve()]!r} write {p}')
+            seen[p.resolve()] = name
+        jobs.append(_Job(name, spec, csv_path, json_path))
+    return jobs
+
+
+def _jobs_count(text: str | None) -> int | None:
+    if text is None:
+        return None
+    n = _number('jobs', text, int)
+    if n < 1:
+        raise ParameterError('jobs', f'{n} must be >= 1')
+    return n
+
+
+class _Progress:
+    """One self-overwriting status line on a terminal; nothing otherwise."""
+
+    def __init__(self, stream, label=''):
+        self.stream = stream
+        self.on = bool(getattr(stream, 'isatty', lambda: False)())
+        self.label = f'{label}: ' if label else ''
+        self.t0 = time.monotonic()
+        self.width = 0
+
+    def __call__(self, i, n, row):
+        if not self.on:
+            return
+        el = time.monotonic() - self.t0
+        eta = el / (i + 1) * (n - i - 1)
+        text = (f'{self.label}point {i + 1}/{n}  {row["direction"]:>4}  '
+                f'{row["mesh_frequency_hz"]:9.1f} Hz  ODTE {row["odte_m"]:.3e} m  '
+                f'{el:5.0f} s, ~{eta:.0f} s left')
+        self.width = max(self.width, len(text))
+        self.stream.write('\r' + text.ljust(self.width))
+        self.stream.flush()
+
+    def done(self):
+        if self.on and self.width:
+            self.stream.write('\r' + ' ' * self.width + '\r')
+            self.stream.flush()
+
+
+def _atomic_write(path: Path, write) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else '.',
+                               prefix=f'.{path.name}.', suffix='.tmp')
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def _write(job: _Job, rows: list[dict], argv: Sequence[str], wall: float) -> dict:
+    summary = summarize(rows)
+    spec = job.spec
+    summary['inputs'] = {
+        'case': job.name,
+        'command': [PROG, *argv],
+        'sweep': {'f_start': spec.f_start, 'f_stop': spec.f_stop, 'ratio': spec.ratio,
+                  'direction': spec.direction, 'settle_steps': spec.settle_steps,
+                  'average_steps': spec.average_steps, 'planned_points': job.points},
+        'overrides': dict(spec.values),
+        'model_values': dict(job.model.values),
+    }
+    summary['csv'] = str(job.csv_path)
+    summary['rows'] = len(rows)
+    summary['wall_time_s'] = round(wall, 3)
+    _atomic_write(job.csv_path, lambda p: write_csv(rows, p))
+
+    def dump(p):
+        with open(p, 'w') as fh:
+            json.dump(summary, fh, indent=2)
+            fh.write('\n')
+    _atomic_write(job.json_path, dump)
+    return summary
+
+
+def _report(job: _Job, rows: list[dict], summary: dict, err) -> None:
+    who = f'{PROG}: {job.name}: ' if job.name else f'{PROG}: '
+    jumps = ', '.join(f'{d} {len(j)}' for d, j in summary['jumps'].items()) or 'none'
+    band = summary['multivalued_band_hz']
+    band = f'{band[0]:.0f}-{band[1]:.0f} Hz' if band else 'none'
+    err.write(f'{who}wrote {summary["rows"]} rows to {job.csv_path} and the summary to '
+              f'{job.json_path} ({summary["wall_time_s"]:.1f} s; jumps: {jumps}; '
+              f'multi-valued band: {band})\n')
+    for r in rows:
+        if r.get('status', 'ok') != 'ok':
+            err.write(f'{who}sweep stopped by a numerical fault at {r["mesh_frequency_hz"]:.1f} Hz '
+                      f'({r["direction"]}): {r["status"].removeprefix("fault: ")}\n')
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    err = sys.stderr
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except UsageError as exc:
+        parser.print_usage(err)
+        err.write(f'{PROG}: error: {exc}\n')
+        return 2
+    except SystemExit as exc:        # --help
+        return int(exc.code or 0)
+    try:
+        jobs = plan_jobs(args)
+        n_proc = _jobs_count(args.jobs)
+    except ParameterError as exc:
+        err.write(f'{PROG}: error: {exc.name}: {exc.reason}\n')
+        return 2
+
+    try:
+        t0 = time.monotonic()
+        if len(jobs) == 1:
+            bar = _Progress(err)
+            try:
+                results = [run_sweep(jobs[0].spec, progress=bar)]
+            finally:
+                bar.done()
+        else:
+            if _Progress(err).on:
+                err.write(f'{PROG}: running {len(jobs)} cases on '
+                          f'{min(n_proc or os.cpu_count() or 1, len(jobs))} processes\n')
+            results = run_many([j.spec for j in jobs], jobs=n_proc)
+        wall = time.monotonic() - t0
+    except KeyboardInterrupt:
+        err.write(f'\n{PROG}: interrupted; nothing written\n')
+        return 130
+
+    status = 0
+    for job, rows in zip(jobs, results):
+        summary = _write(job, rows, argv, wall)
+        _report(job, rows, summary, err)
+        if summary['faults']:
+            status = 1
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())
