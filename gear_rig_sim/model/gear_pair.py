@@ -252,7 +252,9 @@ def stable_dt_limit(v: Mapping[str, Any]) -> tuple[float, float]:
     minv = np.linalg.inv(m)
     a = np.block([[np.zeros((n, n)), np.eye(n)], [-minv @ k, -minv @ c]])
     lam = np.linalg.eigvals(a)
-    lam = lam[np.abs(lam) > 1e-9 * max(1.0, np.abs(lam).max())]
+    # drop the free rigid-body modes (a defective double zero, which rounding splits into
+    # +-1e-4 rad/s or so): the ODE is neutral there, and no dt is stable on a positive root
+    lam = lam[np.abs(lam) > 1e-6 * max(1.0, np.abs(lam).max())]
     f_max = float(np.abs(lam).max() / (2 * np.pi))
     method = v['integrator']
 

@@ -154,8 +154,8 @@ PARAMETERS: tuple[Param, ...] = (
     Param('fast_mode_publish_decimation', 10, '-', 'With real_time_factor 0, joint, mesh and clutch '
           'states and /clock are published every N ticks (DTE batches always every tick)', 1, 100000,
           group='node'),
-    Param('diagnostics_period', 1.0, 's', 'Wall-clock period of /diagnostics', 0.0, 3600.0, True,
-          group='node'),
+    Param('diagnostics_period', 1.0, 's', 'Wall-clock period of /diagnostics (0 = none)', 0.0,
+          3600.0, group='node'),
     Param('paused', False, '-', 'Start (or hold) the simulation paused', group='node'),
     Param('step_ticks', 1, '-', 'Ticks that one call of ~/step advances', 1, 1_000_000, group='node'),
 )

@@ -1,0 +1,564 @@
+"""sim_node: the gear rig as a ROS 2 node.
+
+The node holds no physics: it advances :class:`gear_rig_sim.model.sweep.Rig` (the compiled core)
+in fixed ticks of ``steps_per_tick`` integration steps, paced against the wall clock at
+``real_time_factor`` (0 runs as fast as the machine allows), and publishes what the core observes.
+Parameter changes are validated by the model's own table, then take effect at the next tick
+boundary; the tick that first ran with them carries the new revision in its ``dte_batch`` header.
+Topics, the ``dte_batch`` layout and the services are listed in :mod:`gear_rig_sim.interface`.
+"""
+from __future__ import annotations
+
+import array
+import math
+import sys
+import time
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_srvs.srv import Trigger
+
+from . import interface as I
+from .model import kernel as K
+from .model.gear_pair import GearPair, pack
+from .model.metrics import new_accumulator
+from .model.params import BY_NAME, PARAMETERS, ParameterError, check_values, describe, validate
+from .model.sweep import Rig, fault_reason
+
+#: In fast mode one timer callback runs ticks for at most this long, so services and parameter
+#: sets are served between slices.
+FAST_SLICE_S = 0.005
+#: At real time, at most this many overdue ticks are caught up in one callback.
+MAX_CATCH_UP = 10
+
+_PARAM_TYPES = {float: Parameter.Type.DOUBLE, int: Parameter.Type.INTEGER,
+                bool: Parameter.Type.BOOL, str: Parameter.Type.STRING}
+
+
+def descriptor(p) -> ParameterDescriptor:
+    """The ROS descriptor of a table entry: description with units, and its range.
+
+    Typing is checked by the table rather than by rclpy, so that a value of the wrong type is
+    refused with a reason that names the parameter and the type it needs.
+    """
+    d = ParameterDescriptor(name=p.name, type=_PARAM_TYPES[p.type].value,
+                            description=describe(p), dynamic_typing=True)
+    if p.type is float and p.minimum is not None and p.maximum is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(p.minimum),
+                                                     to_value=float(p.maximum), step=0.0)]
+    elif p.type is int and p.minimum is not None and p.maximum is not None:
+        d.integer_range = [IntegerRange(from_value=int(p.minimum), to_value=int(p.maximum),
+                                        step=1)]
+    if p.choices:
+        d.additional_constraints = 'one of: ' + ', '.join(p.choices)
+    return d
+
+
+def check_node_values(values: dict) -> None:
+    """Combinations the node adds to the model's own checks."""
+    dt_ns = values['dt'] * 1e9
+    if abs(dt_ns - round(dt_ns)) > 1e-3:
+        raise ParameterError('dt', f'{values["dt"]:g} s must be a whole number of nanoseconds, '
+                             'so that /clock advances exactly')
+    for p in PARAMETERS:
+        if p.min_exclusive and p.group == 'node' and not values[p.name] > p.minimum:
+            raise ParameterError(p.name, f'must be > {p.minimum:g}')
+
+
+def stamp(ns: int) -> Time:
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+class SimNode(Node):
+    """The rig: fixed-tick stepping, topics, live parameters, sim time, sim control, diagnostics."""
+
+    def __init__(self, **kwargs):
+        super().__init__('sim_node', **kwargs)
+        for p in PARAMETERS:
+            self.declare_parameter(p.name, p.default, descriptor(p))
+        values = {p.name: self.get_parameter(p.name).value for p in PARAMETERS}
+        # values from --params-file or -p bypass the callbacks: check them the same way
+        values = check_values(values)
+        values.update(validate(values))
+        check_node_values(values)
+        self._values = values
+        self._revision = 0
+        self._applied_revision = 0
+        self._states_tick = -1
+        self._pending: set[str] = set()
+        self._last_change_tick = 0
+        self._epoch = 0
+        self._reinit_reason = 'start'
+        self.add_pre_set_parameters_callback(self._coerce_integers)
+        self.add_on_set_parameters_callback(self._validate)
+        self.add_post_set_parameters_callback(self._accept)
+
+        self._model = GearPair(dict(values), pack(values))
+        self._rig = Rig(self._model)
+        self._dte = np.empty(values['steps_per_tick'])
+        self._acc = new_accumulator()
+        self._obs = np.zeros(K.O_SIZE)
+        self._tick = 0
+        self._steps = 0
+        self._sim_ns = 0
+        self._fault: str | None = None
+        self._overruns = 0
+        self._window = self._new_window()
+
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self._pub_joints = self.create_publisher(JointState, I.JOINT_STATES, qos)
+        self._pub_mesh = self.create_publisher(JointState, I.MESH_STATE, qos)
+        self._pub_clutch = self.create_publisher(JointState, I.CLUTCH_STATES, qos)
+        self._pub_engaged = self.create_publisher(JointState, I.CLUTCH_ENGAGED, qos)
+        # deep history: a consumer that falls briefly behind still gets every batch
+        self._pub_dte = self.create_publisher(
+            Float64MultiArray, I.DTE_BATCH, QoSProfile(depth=1000,
+                                                       reliability=ReliabilityPolicy.RELIABLE))
+        self._pub_clock = self.create_publisher(Clock, I.CLOCK, qos)
+        self._pub_diag = self.create_publisher(DiagnosticArray, I.DIAGNOSTICS, qos)
+
+        self.create_service(Trigger, I.SRV_PAUSE, self._srv_pause)
+        self.create_service(Trigger, I.SRV_PLAY, self._srv_play)
+        self.create_service(Trigger, I.SRV_STEP, self._srv_step)
+        self.create_service(Trigger, I.SRV_RESET, self._srv_reset)
+
+        self._tick_timer = None
+        self._diag_timer = None
+        self._schedule()
+        self._schedule_diagnostics()
+        self._publish_clock()
+        self.get_logger().info(
+            f'rig ready: {values["clutch_config"]}, excitation {values["excitation"]}, '
+            f'fm {values["mesh_frequency"]:g} Hz, tick {self.tick_seconds * 1e3:g} ms, '
+            f'real_time_factor {values["real_time_factor"]:g}'
+            + (' (paused)' if values['paused'] else ''))
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def tick_seconds(self) -> float:
+        return self._values['steps_per_tick'] * self._values['dt']
+
+    @property
+    def tick(self) -> int:
+        return self._tick
+
+    @property
+    def sim_time_ns(self) -> int:
+        return self._sim_ns
+
+    @property
+    def fault(self) -> str | None:
+        return self._fault
+
+    @property
+    def rig(self) -> Rig:
+        return self._rig
+
+    # ------------------------------------------------------------------ parameters
+    def _coerce_integers(self, params: list[Parameter]) -> list[Parameter]:
+        """``ros2 param set /sim_node clutch_stiffness 20000`` sends an integer: take it."""
+        out = []
+        for prm in params:
+            spec = BY_NAME.get(prm.name)
+            if spec is not None and spec.type is float and prm.type_ == Parameter.Type.INTEGER:
+                prm = Parameter(prm.name, Parameter.Type.DOUBLE, float(prm.value))
+            out.append(prm)
+        return out
+
+    def _validate(self, params: list[Parameter]) -> SetParametersResult:
+        proposed = dict(self._values)
+        changed = {}
+        try:
+            for prm in params:
+                spec = BY_NAME.get(prm.name)
+                if spec is None:
+                    continue                      # use_sim_time and the like
+                changed[prm.name] = spec.check(prm.value)
+            proposed.update(changed)
+            if set(changed) - {'mesh_frequency', 'speed_ramp_rate', 'paused', 'step_ticks',
+                               'real_time_factor', 'diagnostics_period',
+                               'fast_mode_publish_decimation'}:
+                validate(proposed)
+            check_node_values(proposed)
+        except ParameterError as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
+
+    def _accept(self, params: list[Parameter]) -> None:
+        changed = [p.name for p in params if p.name in BY_NAME]
+        if not changed:
+            return
+        for name in changed:
+            self._values[name] = BY_NAME[name].coerce(self.get_parameter(name).value)
+        self._revision += 1
+        self._pending.update(changed)
+        node_only = {'paused', 'real_time_factor', 'diagnostics_period'} & set(changed)
+        if node_only:
+            # pacing and pausing are not physics: they act at once, between ticks
+            self._schedule()
+            if 'diagnostics_period' in node_only:
+                self._schedule_diagnostics()
+
+    def _apply_pending(self) -> None:
+        """Make accepted parameter changes effective: called only at a tick boundary."""
+        if not self._pending:
+            return
+        pending, self._pending = self._pending, set()
+        v = self._values
+        model_changed = {n for n in pending if BY_NAME[n].group == 'model'} - {'mesh_frequency'}
+        if model_changed:
+            self._model = GearPair(dict(v), pack(v))
+            self._rig.model = self._model
+        if 'clutch_config' in pending:
+            self._reinitialise('clutch_config changed to ' + v['clutch_config'])
+        if 'mesh_frequency' in pending:
+            self._rig.set_mesh_frequency(v['mesh_frequency'], ramp=v['speed_ramp_rate'] > 0)
+        if 'steps_per_tick' in pending:
+            self._dte = np.empty(v['steps_per_tick'])
+        if 'steps_per_tick' in pending or 'dt' in pending:
+            self._schedule()
+        self._last_change_tick = self._tick + 1
+        self._applied_revision = self._revision
+        self.get_logger().info(f'revision {self._revision} ({", ".join(sorted(pending))}) '
+                               f'in effect from tick {self._last_change_tick}')
+
+    def _reinitialise(self, reason: str) -> None:
+        """Static equilibrium at phase 0, at the current mesh frequency; sim time runs on."""
+        self._rig.y[:] = self._model.static_equilibrium(0.0)
+        f = self._values['mesh_frequency']
+        self._rig.clock[:] = [0.0, f, f, self._rig.clock[K.C_STEP]]
+        self._epoch += 1
+        self._reinit_reason = reason
+        self._fault = None
+        self.get_logger().info(f're-initialised to static equilibrium: {reason}')
+
+    # ------------------------------------------------------------------ stepping
+    def _schedule(self) -> None:
+        if self._tick_timer is not None:
+            self.destroy_timer(self._tick_timer)
+            self._tick_timer = None
+        self._pace_origin = time.monotonic()
+        self._pace_ticks = 0
+        if self._values['paused']:
+            return
+        rtf = self._values['real_time_factor']
+        period = 0.0 if rtf == 0 else self.tick_seconds / rtf
+        self._tick_timer = self.create_timer(period, self._on_timer)
+
+    def _on_timer(self) -> None:
+        if self._values['paused'] or self._fault:
+            return
+        rtf = self._values['real_time_factor']
+        if rtf == 0:
+            end = time.monotonic() + FAST_SLICE_S
+            while not self._fault and time.monotonic() < end:
+                self._run_tick()
+                if self._pending:
+                    break            # let the executor deliver what else is queued
+            return
+        due = int((time.monotonic() - self._pace_origin) * rtf / self.tick_seconds) + 1
+        late = due - self._pace_ticks
+        if late > 1:
+            self._overruns += late - 1
+            self._window['overruns'] += late - 1
+        for _ in range(max(1, min(late, MAX_CATCH_UP))):
+            self._run_tick()
+            self._pace_ticks += 1
+            if self._fault:
+                break
+        self._pace_ticks = max(self._pace_ticks, due)
+
+    def _run_tick(self) -> bool:
+        """One tick: apply pending changes, advance, publish. False on a numerical fault."""
+        self._apply_pending()
+        rig = self._rig
+        p = self._model.p
+        n = self._values['steps_per_tick']
+        dt_ns = int(round(self._values['dt'] * 1e9))
+        y0 = rig.y.copy()
+        c0 = rig.clock.copy()
+        acc = self._acc
+        K.init_accumulator(rig.y, rig.clock, p, acc)
+        dte_before = acc[K.A_LAST_DTE]
+        fm0 = rig.clock[K.C_FM]
+        status, done = K.advance(rig.y, rig.clock, p, n, self._dte, acc)
+        if status != K.STATUS_OK:
+            # publish nothing of this tick: roll back to its start and hold there
+            rig.y[:] = y0
+            rig.clock[:] = c0
+            self._fault = (f'{fault_reason(status, rig.clock)} (+{done} steps into tick '
+                           f'{self._tick + 1}); reset to recover')
+            self.get_logger().error('numerical fault: ' + self._fault)
+            self._publish_diagnostics()
+            return False
+        first_step = self._steps + 1
+        first_ns = self._sim_ns + dt_ns
+        self._tick += 1
+        self._steps += n
+        self._sim_ns += n * dt_ns
+        self._publish_batch(first_step, first_ns, fm0, dte_before, acc, n)
+        w = self._window
+        w['steps'] += n
+        w['separated'] += acc[K.A_SEPARATED]
+        w['backside'] += acc[K.A_BACKSIDE]
+        w['in_events'] += acc[K.A_IN_EVENTS]
+        w['out_events'] += acc[K.A_OUT_EVENTS]
+        w['ticks'] += 1
+        decimation = self._values['fast_mode_publish_decimation'] \
+            if self._values['real_time_factor'] == 0 else 1
+        if self._tick % decimation == 0:
+            self._publish_states()
+            self._publish_clock()
+        return True
+
+    # ------------------------------------------------------------------ publishing
+    def _publish_batch(self, first_step, first_ns, fm0, dte_before, acc, n):
+        head = np.empty(I.DTE_HEADER_SIZE)
+        head[I.H_SEQUENCE] = self._tick
+        head[I.H_FIRST_STEP] = first_step
+        head[I.H_FIRST_TIME] = first_ns * 1e-9
+        head[I.H_DT] = self._values['dt']
+        head[I.H_MESH_FREQUENCY] = fm0
+        head[I.H_REVISION] = self._applied_revision
+        head[I.H_DTE_BEFORE] = dte_before
+        head[I.H_HALF_BACKLASH] = self._model.half_backlash
+        head[I.H_CLUTCH_IN_DISENGAGED] = acc[K.A_IN_DISENGAGED]
+        head[I.H_CLUTCH_OUT_DISENGAGED] = acc[K.A_OUT_DISENGAGED]
+        head[I.H_CLUTCH_IN_EVENTS] = acc[K.A_IN_EVENTS]
+        head[I.H_CLUTCH_OUT_EVENTS] = acc[K.A_OUT_EVENTS]
+        head[I.H_SUM_THETA1] = acc[K.A_SUM_THETA1]
+        head[I.H_SUM_THETA2] = acc[K.A_SUM_THETA2]
+        head[I.H_EPOCH] = self._epoch
+        head[I.H_MESH_FREQUENCY_END] = self._rig.clock[K.C_FM]
+        msg = Float64MultiArray()
+        msg.layout.dim = [MultiArrayDimension(label='dte_m', size=n, stride=n)]
+        msg.layout.data_offset = I.DTE_HEADER_SIZE
+        data = array.array('d')
+        data.frombytes(head.tobytes())
+        data.frombytes(self._dte[:n].tobytes())
+        msg.data = data
+        self._pub_dte.publish(msg)
+
+    def _publish_states(self) -> None:
+        self._states_tick = self._tick
+        o = self._obs
+        K.observe(self._rig.y, self._rig.clock, self._model.p, o)
+        now = stamp(self._sim_ns)
+        js = JointState()
+        js.header.stamp = now
+        js.name = list(I.JOINT_NAMES)
+        js.position = [o[K.O_THETA_I], o[K.O_THETA1], o[K.O_THETA2], o[K.O_THETA_O]]
+        js.velocity = [o[K.O_OMEGA_I], o[K.O_OMEGA1], o[K.O_OMEGA2], o[K.O_OMEGA_O]]
+        r2f = self._model.values['gear2_base_radius'] * o[K.O_MESH_FORCE]
+        js.effort = [o[K.O_DRIVER_TORQUE],
+                     self._model.values['gear1_base_radius'] * o[K.O_MESH_FORCE],
+                     r2f, o[K.O_LOAD_TORQUE]]
+        self._pub_joints.publish(js)
+        mesh = JointState()
+        mesh.header.stamp = now
+        mesh.name = list(I.MESH_NAMES)
+        touching = o[K.O_CONTACT] != 0.0
+        mesh.position = [o[K.O_DTE], o[K.O_MESH_DEFLECTION]]
+        mesh.velocity = [o[K.O_DTE_RATE], o[K.O_DTE_RATE] if touching else 0.0]
+        mesh.effort = [o[K.O_MESH_FORCE], o[K.O_MESH_STIFFNESS] * o[K.O_MESH_DEFLECTION]]
+        self._pub_mesh.publish(mesh)
+        names, windup, slip, torque, engaged = [], [], [], [], []
+        if self._model.clutch_in:
+            names.append('clutch_in')
+            windup.append(o[K.O_CLUTCH_IN_WINDUP])
+            slip.append(o[K.O_OMEGA_I] - o[K.O_OMEGA1])
+            torque.append(o[K.O_CLUTCH_IN_TORQUE])
+            engaged.append(o[K.O_CLUTCH_IN_ENGAGED])
+        if self._model.clutch_out:
+            names.append('clutch_out')
+            windup.append(o[K.O_CLUTCH_OUT_WINDUP])
+            slip.append(o[K.O_OMEGA2] - o[K.O_OMEGA_O])
+            torque.append(o[K.O_CLUTCH_OUT_TORQUE])
+            engaged.append(o[K.O_CLUTCH_OUT_ENGAGED])
+        cs = JointState()
+        cs.header.stamp = now
+        cs.name = names
+        cs.position = windup
+        cs.velocity = slip
+        cs.effort = torque
+        self._pub_clutch.publish(cs)
+        ce = JointState()
+        ce.header.stamp = now
+        ce.name = list(names)
+        ce.position = engaged
+        self._pub_engaged.publish(ce)
+
+    def _publish_clock(self) -> None:
+        self._pub_clock.publish(Clock(clock=stamp(self._sim_ns)))
+
+    # ------------------------------------------------------------------ diagnostics
+    def _new_window(self) -> dict:
+        return {'wall': time.monotonic(), 'sim_ns': getattr(self, '_sim_ns', 0), 'steps': 0,
+                'separated': 0.0, 'backside': 0.0, 'in_events': 0.0, 'out_events': 0.0,
+                'overruns': 0, 'ticks': 0}
+
+    def _schedule_diagnostics(self) -> None:
+        if self._diag_timer is not None:
+            self.destroy_timer(self._diag_timer)
+            self._diag_timer = None
+        period = self._values['diagnostics_period']
+        if period > 0:
+            self._diag_timer = self.create_timer(period, self._publish_diagnostics)
+
+    def state_name(self) -> str:
+        if self._fault:
+            return 'fault'
+        return 'paused' if self._values['paused'] else 'playing'
+
+    def _publish_diagnostics(self) -> None:
+        w, self._window = self._window, self._new_window()
+        wall = max(time.monotonic() - w['wall'], 1e-9)
+        achieved = (self._sim_ns - w['sim_ns']) * 1e-9 / wall
+        steps = max(w['steps'], 1)
+        v = self._values
+        K.observe(self._rig.y, self._rig.clock, self._model.p, self._obs)
+        contact = {1.0: 'in contact', 0.0: 'separated', -1.0: 'back-side contact'}[
+            float(self._obs[K.O_CONTACT])]
+        fm = self._rig.clock[K.C_FM]
+
+        def kv(pairs):
+            return [KeyValue(key=k, value=str(x)) for k, x in pairs]
+
+        hw = 'gear_rig_sim'
+        name = self.get_fully_qualified_name()
+        st = self.state_name()
+        sim = DiagnosticStatus(
+            level=DiagnosticStatus.ERROR if self._fault else DiagnosticStatus.OK,
+            name=f'{name}: simulation', hardware_id=hw,
+            message=f'fault: {self._fault}' if self._fault else st,
+            values=kv([('state', st), ('sim_time_s', f'{self._sim_ns * 1e-9:.6f}'),
+                       ('tick', self._tick), ('steps', self._steps),
+                       ('tick_length_s', f'{self.tick_seconds:g}'),
+                       ('parameter_revision', self._revision),
+                       ('last_change_tick', self._last_change_tick), ('epoch', self._epoch),
+                       ('last_reinit', self._reinit_reason),
+                       ('mesh_frequency_hz', f'{fm:.6g}'),
+                       ('mesh_frequency_target_hz', f'{self._rig.clock[K.C_FM_TARGET]:.6g}'),
+                       ('shaft_speed_rpm', f'{60 * fm / v["gear1_teeth"]:.6g}'),
+                       ('clutch_config', v['clutch_config']),
+                       ('excitation', v['excitation'])]))
+        timing_warn = self._values['real_time_factor'] > 0 and w['overruns'] > 0
+        timing = DiagnosticStatus(
+            level=DiagnosticStatus.WARN if timing_warn else DiagnosticStatus.OK,
+            name=f'{name}: timing', hardware_id=hw,
+            message=f'{w["overruns"]} tick overruns' if timing_warn else 'on time',
+            values=kv([('real_time_factor_target', v['real_time_factor']),
+                       ('real_time_factor_achieved', f'{achieved:.4g}'),
+                       ('ticks_in_window', w['ticks']),
+                       ('tick_overruns_window', w['overruns']),
+                       ('tick_overruns_total', self._overruns)]))
+        mesh = DiagnosticStatus(
+            level=DiagnosticStatus.OK, name=f'{name}: mesh', hardware_id=hw, message=contact,
+            values=kv([('contact_regime', contact),
+                       ('separation_fraction_window', f'{w["separated"] / steps:.4g}'),
+                       ('backside_contact_fraction_window', f'{w["backside"] / steps:.4g}'),
+                       ('dte_m', f'{self._obs[K.O_DTE]:.6e}')]))
+        clutches = DiagnosticStatus(
+            level=DiagnosticStatus.OK, name=f'{name}: clutches', hardware_id=hw,
+            message=f'{int(w["in_events"] + w["out_events"])} slip events in window',
+            values=kv([('clutch_in_slip_events_window', int(w['in_events'])),
+                       ('clutch_out_slip_events_window', int(w['out_events'])),
+                       ('clutch_in_engaged', bool(self._obs[K.O_CLUTCH_IN_ENGAGED])),
+                       ('clutch_out_engaged', bool(self._obs[K.O_CLUTCH_OUT_ENGAGED]))]))
+        numerics = DiagnosticStatus(
+            level=DiagnosticStatus.ERROR if self._fault else DiagnosticStatus.OK,
+            name=f'{name}: numerical health', hardware_id=hw,
+            message=self._fault or 'finite and within limits',
+            values=kv([('fault', self._fault or ''), ('integrator', v['integrator']),
+                       ('dt_s', f'{v["dt"]:g}')]))
+        arr = DiagnosticArray()
+        arr.header.stamp = stamp(self._sim_ns)
+        arr.status = [sim, timing, mesh, clutches, numerics]
+        self._pub_diag.publish(arr)
+
+    # ------------------------------------------------------------------ sim control
+    def _set_paused(self, paused: bool) -> SetParametersResult:
+        return self.set_parameters([Parameter('paused', Parameter.Type.BOOL, paused)])[0]
+
+    def _srv_pause(self, request, response):
+        r = self._set_paused(True)
+        response.success = r.successful
+        response.message = f'paused at tick {self._tick}' if r.successful else r.reason
+        return response
+
+    def _srv_play(self, request, response):
+        if self._fault:
+            response.success = False
+            response.message = f'fault: {self._fault}'
+            return response
+        r = self._set_paused(False)
+        response.success = r.successful
+        response.message = f'playing from tick {self._tick}' if r.successful else r.reason
+        return response
+
+    def _srv_step(self, request, response):
+        """StepSimulation semantics: only while paused; returns once the ticks are published."""
+        if not self._values['paused']:
+            response.success = False
+            response.message = 'step needs the simulation paused (call ~/pause first)'
+            return response
+        if self._fault:
+            response.success = False
+            response.message = f'fault: {self._fault}'
+            return response
+        n = self._values['step_ticks']
+        for i in range(n):
+            if not self._run_tick():
+                response.success = False
+                response.message = f'fault after {i} of {n} ticks: {self._fault}'
+                return response
+        if self._states_tick != self._tick:
+            self._publish_states()
+            self._publish_clock()
+        response.success = True
+        response.message = (f'stepped {n} ticks to tick {self._tick}, '
+                            f'sim time {self._sim_ns * 1e-9:.6f} s')
+        return response
+
+    def _srv_reset(self, request, response):
+        self._apply_pending()
+        self._reinitialise('reset')
+        self._publish_states()
+        self._publish_clock()
+        self._publish_diagnostics()
+        response.success = True
+        response.message = f'reset to static equilibrium at tick {self._tick} (epoch {self._epoch})'
+        return response
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    try:
+        node = SimNode()
+    except ParameterError as err:
+        print(f'sim_node: error: {err}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
