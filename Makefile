@@ -5,7 +5,7 @@
 #   make build    colcon build into build/ + install/, and an editable install into .venv
 #   make test     build, then run pytest   (make test PYTEST_ARGS="-k foo")
 #   make demo     build, then run the demo (make demo DEMO_ARGS="...")
-#   make bench    build, then run bench/run_all.py if it exists
+#   make bench    build, then run bench/run_all.py if it exists (make bench BENCH_ARGS=kernel)
 #   make clean    remove build/, install/, log/ and caches (keeps .venv)
 #   make distclean  clean, and remove .venv too
 
@@ -20,6 +20,7 @@ EDITABLE_STAMP := $(VENV)/.editable
 
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
+BENCH_ARGS ?=
 
 # The environment `ros2 run` would see after `source install/setup.bash`, made explicit:
 # - AMENT_PREFIX_PATH: get_package_prefix('gear_rig_sim') resolves to install/gear_rig_sim
@@ -70,7 +71,7 @@ demo: build
 
 bench: build
 	@if [ -f bench/run_all.py ]; then \
-		$(RIG_ENV) $(VENV_BIN)/python bench/run_all.py; \
+		$(RIG_ENV) $(VENV_BIN)/python bench/run_all.py $(BENCH_ARGS); \
 	else \
 		echo "bench/run_all.py does not exist yet; nothing to run"; \
 	fi
