@@ -20,7 +20,9 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -262,7 +264,7 @@ class SimNode(Node):
         rtf = self._values['real_time_factor']
         if rtf == 0:
             end = time.monotonic() + FAST_SLICE_S
-            while not self._fault and time.monotonic() < end:
+            while not self._fault and time.monotonic() < end and self.context.ok():
                 self._run_tick()
                 if self._pending:
                     break            # let the executor deliver what else is queued
@@ -546,7 +548,7 @@ def main(args=None):
     rclpy.init(args=args)
     try:
         node = SimNode()
-    except ParameterError as err:
+    except (ParameterError, ParameterException) as err:
         print(f'sim_node: error: {err}', file=sys.stderr)
         rclpy.try_shutdown()
         return 2
@@ -554,6 +556,10 @@ def main(args=None):
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # a signal can shut the context down in the middle of a tick's publishing
+        if node.context.ok():
+            raise
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
