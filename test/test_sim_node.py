@@ -307,3 +307,29 @@ def test_numerical_fault_is_reported_not_published_and_reset_recovers(probe, how
     assert p.sim.fault is None
     assert len(p.step(2)) == 2
     assert all(np.isfinite(samples(b)).all() for b in p.got[I.DTE_BATCH])
+
+
+def test_speed_ramp_moves_the_mesh_frequency_at_the_set_rate(probe):
+    p = probe(mesh_frequency=2000.0, speed_ramp_rate=10_000.0)      # 100 Hz per 10 ms tick
+    p.step(2)
+    assert p.set(mesh_frequency=2500.0)[0].successful
+    batches = p.step(8)
+    ends = [header(b)[I.H_MESH_FREQUENCY_END] for b in batches]
+    np.testing.assert_allclose(ends, [2100, 2200, 2300, 2400, 2500, 2500, 2500, 2500],
+                               rtol=0, atol=1e-6)
+    # the mesh phase is integrated, so the DTE stays continuous through the ramp
+    dte = np.concatenate([samples(b) for b in batches])
+    assert np.max(np.abs(np.diff(dte))) < 20 * np.median(np.abs(np.diff(dte))) + 1e-12
+
+
+def test_fast_mode_stays_responsive_to_parameter_sets(probe):
+    import time
+    p = probe(real_time_factor=0.0, paused=False)
+    assert p.spin(lambda: p.sim.tick > 50)
+    worst = 0.0
+    for f in (1500.0, 2500.0, 3500.0):
+        t0 = time.monotonic()
+        assert p.set(mesh_frequency=f)[0].successful
+        worst = max(worst, time.monotonic() - t0)
+        assert p.spin(lambda: p.sim.rig.clock[K.C_FM] == f)
+    assert worst < 0.5                               # 5 ms slices between services
