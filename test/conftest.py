@@ -8,56 +8,24 @@ localhost and keeps ROS logs out of ~/.ros.
 rclpy is imported only inside the ``rclpy_context`` fixture, so tests of the pure
 physics model do not pay for importing it.
 """
-import fcntl
 import os
 import shutil
 import tempfile
 
 import pytest
 
-DOMAIN_LOCK_DIR = '/tmp/gear_rig_sim_domains'
-DOMAIN_IDS = range(1, 101)  # 0 is the default every other ROS process uses
+from gear_rig_sim.ros_domain import claim_domain_id, isolated_env
 
 _domain_lock_file = None
 _domain_id = None
 _created_log_dir = None
 
 
-def _claim_domain_id():
-    """Return a domain id locked for this process; the lock lives until the process ends."""
-    global _domain_lock_file
-    os.makedirs(DOMAIN_LOCK_DIR, exist_ok=True)
-    try:
-        os.chmod(DOMAIN_LOCK_DIR, 0o1777)  # let other users' sessions claim ids too
-    except OSError:
-        pass
-    for domain_id in DOMAIN_IDS:
-        path = os.path.join(DOMAIN_LOCK_DIR, f'{domain_id}.lock')
-        try:
-            lock_file = open(path, 'a+')
-        except OSError:
-            continue
-        try:
-            fcntl.flock(lock_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            lock_file.close()
-            continue
-        lock_file.seek(0)
-        lock_file.truncate()
-        lock_file.write(f'{os.getpid()}\n')
-        lock_file.flush()
-        _domain_lock_file = lock_file
-        return domain_id
-    raise RuntimeError(
-        f'all ROS domain ids {DOMAIN_IDS.start}..{DOMAIN_IDS.stop - 1} are locked in '
-        f'{DOMAIN_LOCK_DIR}: too many pytest sessions running at once')
-
-
 def pytest_configure(config):
-    global _domain_id, _created_log_dir
+    global _domain_id, _domain_lock_file, _created_log_dir
     if _domain_id is not None:
         return
-    _domain_id = _claim_domain_id()
+    _domain_id, _domain_lock_file = claim_domain_id()
     os.environ['ROS_DOMAIN_ID'] = str(_domain_id)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     if not os.environ.get('ROS_LOG_DIR'):
@@ -95,10 +63,7 @@ def ros_env(ros_domain_id):
     bootstrapped with a variable, and a child that inherits that marker without
     LD_LIBRARY_PATH cannot import rclpy.
     """
-    env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = str(ros_domain_id)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    return env
+    return isolated_env(ros_domain_id)
 
 
 @pytest.fixture
