@@ -86,3 +86,35 @@ def dte_stats(dte: np.ndarray, dte_before: float, half_backlash: float) -> dict:
         'backside_contact_fraction': float(np.mean(dte < -half_backlash)),
         'separation_fraction': float(np.mean(np.abs(dte) <= half_backlash)),
     }
+
+
+def accumulate_samples(dte: np.ndarray, dte_before: float, half_backlash: float,
+                       acc: np.ndarray | None = None) -> np.ndarray:
+    """The DTE part of the kernel's accumulator rebuilt from full-rate samples, bit for bit.
+
+    ``kernel.advance`` adds each step's terms to running sums in step order; ``np.cumsum`` adds
+    in the same order from the same start (0.0), so the sums and hence ``from_accumulator``'s
+    ODTE, RMS and mean equal the kernel's exactly. (:func:`dte_stats` is close but not exact:
+    ``np.mean`` sums pairwise and ``np.std`` is two-pass.) ``dte_before`` is the DTE at the
+    window's start, the kernel's ``A_REF`` and first ``A_LAST_DTE``. Only the DTE entries are
+    filled: the clutch counters and theta sums come from elsewhere (the dte_batch header).
+    """
+    dte = np.asarray(dte, dtype=float)
+    if dte.size == 0:
+        raise ValueError('empty window: no DTE samples')
+    if acc is None:
+        acc = new_accumulator()
+    d = np.diff(dte, prepend=dte_before)
+    x = dte - dte_before
+    acc[K.A_N] = float(dte.size)
+    acc[K.A_SUM_DDTE2] = np.cumsum(d * d)[-1]
+    acc[K.A_SUM_DTE] = np.cumsum(x)[-1]
+    acc[K.A_SUM_DTE2] = np.cumsum(x * x)[-1]
+    acc[K.A_MIN] = dte.min()
+    acc[K.A_MAX] = dte.max()
+    backside = dte < -half_backlash
+    acc[K.A_BACKSIDE] = float(np.count_nonzero(backside))
+    acc[K.A_SEPARATED] = float(np.count_nonzero(~backside & (dte <= half_backlash)))
+    acc[K.A_LAST_DTE] = dte[-1]
+    acc[K.A_REF] = dte_before
+    return acc
