@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import sys
 import time
 from pathlib import Path
@@ -37,10 +38,20 @@ def load() -> str:
     return ', '.join(f'{x:.2f}' for x in os.getloadavg())
 
 
+def cpu_seconds() -> float:
+    """CPU time of this process and of its finished children (the run_many workers), s."""
+    t = 0.0
+    for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN):
+        r = resource.getrusage(who)
+        t += r.ru_utime + r.ru_stime
+    return t
+
+
 def timed(fn):
-    t0 = time.perf_counter()
+    """(wall s, CPU s, result). CPU well below wall on one core means another process had it."""
+    c0, t0 = cpu_seconds(), time.perf_counter()
     out = fn()
-    return time.perf_counter() - t0, out
+    return time.perf_counter() - t0, cpu_seconds() - c0, out
 
 
 def main(argv=None) -> int:
@@ -54,33 +65,37 @@ def main(argv=None) -> int:
     run_sweep(SweepSpec({}, 2000, 2000, 1.01, 'up', 10, 10))       # load the compiled kernel
 
     nc = full({})
-    wall, rows = timed(lambda: run_sweep(nc))
+    wall, cpu, rows = timed(lambda: run_sweep(nc))
     assert all(r['status'] == 'ok' for r in rows)
     n = steps(nc)
     print()
-    print(f'{"run":<44} {"points":>6} {"steps":>9} {"wall s":>7} {"steps/s":>9}')
-    print(f'{"full sweep, NC, no excitation, 1 core":<44} {len(rows):>6d} {n:>9.3g} '
-          f'{wall:>7.2f} {n / wall:>9.3g}')
+    print(f'{"run":<44} {"points":>6} {"steps":>9} {"wall s":>7} {"CPU s":>6} {"steps/s":>9}')
+
+    def line(name, points, nsteps, w, c):
+        rate = f'{nsteps / w:>9.3g}' if nsteps > 1000 else ''
+        print(f'{name:<44} {points:>6d} {nsteps:>9.3g} {w:>7.2f} {c:>6.1f} {rate}')
+    line('full sweep, NC, no excitation, 1 core', len(rows), n, wall, cpu)
     verdict = 'met' if wall <= TARGET_S else 'MISSED'
 
     if not args.skip_parallel:
         specs = [full(dict(clutch_config='NC', excitation='driver')),
                  full(dict(clutch_config='CB', excitation='driver'))]
         n2 = sum(steps(s) for s in specs)
-        serial_wall, serial = timed(lambda: [run_sweep(s) for s in specs])
+        serial_wall, serial_cpu, serial = timed(lambda: [run_sweep(s) for s in specs])
         load_before = load()
-        par_wall, parallel = timed(lambda: run_many(specs, jobs=2))
+        par_wall, par_cpu, parallel = timed(lambda: run_many(specs, jobs=2))
         same = all(a == b for a, b in zip(serial, parallel))
         tiny = [SweepSpec(dict(s.values), 2000, 2000, 1.01, 'up', 10, 10) for s in specs]
-        start_wall, _ = timed(lambda: run_many(tiny, jobs=2))
-        print(f'{"2 sweeps (NC, CB; driver exc.), serial":<44} {648:>6d} {n2:>9.3g} '
-              f'{serial_wall:>7.2f} {n2 / serial_wall:>9.3g}')
-        print(f'{"2 sweeps, run_many on 2 processes":<44} {648:>6d} {n2:>9.3g} '
-              f'{par_wall:>7.2f} {n2 / par_wall:>9.3g}')
-        print(f'{"run_many of 2 one-point sweeps (start-up)":<44} {2:>6d} {40:>9d} '
-              f'{start_wall:>7.2f}')
-        print(f'\nrun_many speed-up {serial_wall / par_wall:.2f}x on 2 cores (load average '
-              f'{load_before} before it); parallel rows identical to serial: {same}')
+        start_wall, start_cpu, _ = timed(lambda: run_many(tiny, jobs=2))
+        pts = sum(len(r) for r in serial)
+        line('2 sweeps (NC, CB; driver exc.), serial', pts, n2, serial_wall, serial_cpu)
+        line('2 sweeps, run_many on 2 processes', pts, n2, par_wall, par_cpu)
+        line('run_many of 2 one-point sweeps (start-up)', 2, 40, start_wall, start_cpu)
+        print(f'\nrun_many speed-up {serial_wall / par_wall:.2f}x on 2 cores '
+              f'({par_cpu / par_wall:.2f} cores busy during it; the serial run had '
+              f'{serial_cpu / serial_wall:.2f} of its core)')
+        print(f'load average before run_many {load_before} (other users of the machine count '
+              f'too); parallel rows identical to serial: {same}')
     print(f'target: full sweep on one core <= {TARGET_S:g} s: {wall:.1f} s, {verdict}')
     return 0
 
