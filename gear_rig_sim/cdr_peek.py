@@ -1,0 +1,82 @@
+"""Read the few fields the recorder needs straight from CDR bytes, without deserializing.
+
+CDR (XCDR1, what ROS 2 puts on the wire) starts with a 4-byte encapsulation header; byte 1 is 1
+for little endian and 0 for big endian. Alignment is relative to the end of that header.
+
+- A message whose first field is a ``std_msgs/Header`` or a ``builtin_interfaces/Time``
+  (JointState, DiagnosticArray, rosgraph_msgs/Clock) has its stamp at bytes 4..12:
+  int32 sec, uint32 nanosec.
+- ``dte_batch`` (std_msgs/Float64MultiArray) is walked through its layout (the dimension labels
+  are variable-length strings) to the float64 data; only the header values are read.
+"""
+from __future__ import annotations
+
+import struct
+
+from .interface import DTE_HEADER_SIZE, H_DT, H_FIRST_TIME, H_SEQUENCE
+
+_LE_TIME = struct.Struct('<iI')
+_BE_TIME = struct.Struct('>iI')
+
+
+def _endian(data) -> str:
+    return '<' if data[1] == 1 else '>'
+
+
+def stamp_ns(data) -> int | None:
+    """The leading Header/Time stamp in ns, or None if the buffer is too short."""
+    if len(data) < 12:
+        return None
+    sec, nsec = (_LE_TIME if data[1] == 1 else _BE_TIME).unpack_from(data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+def _align(pos: int, n: int) -> int:
+    # positions are absolute in the buffer; alignment counts from offset 4
+    rel = pos - 4
+    return pos + ((-rel) % n)
+
+
+def float64_multiarray_header(data, count: int = DTE_HEADER_SIZE):
+    """(data_offset, number of data values, the first ``count`` data values) of a
+    std_msgs/Float64MultiArray, or None if the bytes are malformed or too short."""
+    try:
+        e = _endian(data)
+        u32 = struct.Struct(e + 'I')
+        pos = 4
+        (ndim,) = u32.unpack_from(data, pos)
+        pos += 4
+        if ndim > 64:
+            return None
+        for _ in range(ndim):
+            (slen,) = u32.unpack_from(data, pos)
+            pos += 4 + slen
+            pos = _align(pos, 4)
+            pos += 8          # size, stride
+        (data_offset,) = u32.unpack_from(data, pos)
+        pos += 4
+        (n,) = u32.unpack_from(data, pos)
+        pos += 4
+        pos = _align(pos, 8)
+        k = min(count, n)
+        values = struct.unpack_from(f'{e}{k}d', data, pos)
+        return data_offset, n, values
+    except (struct.error, IndexError):
+        return None
+
+
+def dte_batch_peek(data):
+    """(sequence, sim time of the last sample [ns]) of a dte_batch message, or None.
+
+    The last sample's time is ``H_FIRST_TIME + (n - 1) * H_DT`` with n the sample count: the
+    sim time the batch ends at, i.e. the tick's end, the time the other rig topics are stamped.
+    """
+    parsed = float64_multiarray_header(data)
+    if parsed is None:
+        return None
+    _, n, h = parsed
+    if len(h) < DTE_HEADER_SIZE:
+        return None
+    samples = n - DTE_HEADER_SIZE
+    t_last = h[H_FIRST_TIME] + max(samples - 1, 0) * h[H_DT]
+    return int(h[H_SEQUENCE]), int(round(t_last * 1e9))

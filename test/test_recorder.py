@@ -1,0 +1,560 @@
+"""recorder_node, the bag format, recover and replay.
+
+In-process: the real sim node (stepped while paused, so the tick count is exact), a probe that
+keeps what was published, and the recorder, on one executor. Cross-process: the installed
+recorder_node under SIGINT / SIGTERM / SIGKILL, fed from this process.
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import yaml
+
+from helpers import spin_until
+
+from gear_rig_sim import bag as bagmod
+from gear_rig_sim import interface as I
+
+TIMEOUT = 10.0
+RIG = [f'/{t}' for t in (I.JOINT_STATES, I.MESH_STATE, I.CLUTCH_STATES, I.CLUTCH_ENGAGED,
+                         I.DTE_BATCH)]
+ALL_SIM_TOPICS = RIG + [I.CLOCK, I.DIAGNOSTICS]
+TICKS = 60
+
+
+# ------------------------------------------------------------------------------- helpers
+def installed_executable(exe):
+    """What `ros2 run gear_rig_sim <exe>` runs: <prefix>/lib/gear_rig_sim/<exe>."""
+    from ament_index_python.packages import get_package_prefix
+    path = Path(get_package_prefix('gear_rig_sim')) / 'lib' / 'gear_rig_sim' / exe
+    assert path.is_file(), f'{path} missing: run `make build`'
+    return path
+
+
+def read_with_rosbags(bag_dir):
+    """Every message of the bag, decoded by rosbags with types built from the bag's own schemas."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys.msg import get_types_from_msg
+
+    out = {}
+    with Reader(bag_dir) as reader:
+        store = get_typestore(Stores.EMPTY)
+        for conn in reader.connections:
+            assert conn.msgdef.data, f'{conn.topic}: no message definition in the bag'
+            store.register(get_types_from_msg(conn.msgdef.data, conn.msgtype))
+        for conn, stamp, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((stamp, store.deserialize_cdr(raw, conn.msgtype)))
+        info = SimpleNamespace(message_count=reader.message_count, duration=reader.duration,
+                               start_time=reader.start_time, ros_distro=reader.ros_distro)
+        meta = info, {c.topic: c for c in reader.connections}
+    return out, meta
+
+
+def read_with_mcap_ros2(bag_dir):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    out = {}
+    for path in bagmod.mcap_files(bag_dir):
+        with open(path, 'rb') as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            for _, channel, message, msg in reader.iter_decoded_messages():
+                out.setdefault(channel.topic, []).append((message.log_time, msg))
+    return out
+
+
+def raw_messages(bag_dir):
+    """(topic, log_time, publish_time, data) of every message, in file order."""
+    from mcap.reader import make_reader
+    out = []
+    for path in bagmod.mcap_files(bag_dir):
+        with open(path, 'rb') as f:
+            for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+                out.append((channel.topic, message.log_time, message.publish_time, message.data))
+    return out
+
+
+def ns(stamp):
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def dte_header(msg):
+    return np.asarray(msg.data[:I.DTE_HEADER_SIZE])
+
+
+def make_recorder(context, out, **params):
+    from rclpy.parameter import Parameter
+    from gear_rig_sim.recorder_node import RecorderNode
+    params.setdefault('output', str(out))
+    return RecorderNode(context=context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()])
+
+
+class SimRecording:
+    """Sim node + probe + recorder in one process; steps the paused sim ``ticks`` ticks."""
+
+    def __init__(self, context, out, ticks, sim=None, rec=None):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.parameter import Parameter
+        from rclpy.qos import QoSProfile
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+        from std_srvs.srv import Trigger
+
+        from gear_rig_sim.sim_node import SimNode
+
+        sim_params = {'paused': True, 'diagnostics_period': 0.1, 'clutch_config': 'CB',
+                      'excitation': 'driver', 'step_ticks': ticks}
+        sim_params.update(sim or {})
+        self.sim = SimNode(context=context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in sim_params.items()])
+        self.probe = rclpy.create_node('probe', context=context)
+        self.recorder = make_recorder(context, out, **(rec or {}))
+        self.ex = SingleThreadedExecutor(context=context)
+        for n in (self.sim, self.probe, self.recorder):
+            self.ex.add_node(n)
+        types = {I.DTE_BATCH: Float64MultiArray, I.CLOCK: Clock, I.DIAGNOSTICS: DiagnosticArray}
+        self.got = {t: [] for t in ALL_SIM_TOPICS}
+        for topic, bucket in self.got.items():
+            self.probe.create_subscription(types.get(topic.lstrip('/'), types.get(topic, JointState)),
+                                           topic, bucket.append, QoSProfile(depth=5000))
+        step = self.probe.create_client(Trigger, '/sim_node/step')
+        # every topic subscribed by the recorder and matched on the sim's side (probe + recorder)
+        assert spin_until(self.ex, lambda: set(ALL_SIM_TOPICS) <= set(self.recorder.topics)
+                          and all(self.sim.count_subscribers(t) >= 2 for t in ALL_SIM_TOPICS)
+                          and step.service_is_ready(), TIMEOUT), \
+            f'recorder subscribed only {sorted(self.recorder.topics)}'
+        fut = step.call_async(Trigger.Request())
+        assert spin_until(self.ex, fut.done, TIMEOUT) and fut.result().success
+        assert spin_until(self.ex, lambda: all(len(self.got[t]) >= ticks
+                                               for t in RIG + [I.CLOCK]), TIMEOUT), self.counts()
+        # every message the probe saw, the recorder saw too (same publishers, same executor)
+        # ... including at least one status of the recorder's own on /diagnostics
+        assert spin_until(self.ex, lambda: self.caught_up() and any(
+            st.name.startswith('recorder_node') for d in self.got[I.DIAGNOSTICS]
+            for st in d.status), TIMEOUT), self.counts()
+        self.summary = self.recorder.close()
+        self.out = Path(out)
+
+    def counts(self):
+        return ({t: len(v) for t, v in self.got.items()},
+                {t: st.count for t, st in self.recorder.topics.items()})
+
+    def caught_up(self):
+        probe, rec = self.counts()
+        return all(rec.get(t, 0) >= n for t, n in probe.items())
+
+    def destroy(self):
+        self.ex.shutdown()
+        for n in (self.sim, self.probe, self.recorder):
+            n.destroy_node()
+
+
+@pytest.fixture(scope='module')
+def sim_bag(tmp_path_factory, ros_domain_id):
+    """One in-process recording of the real sim, shared by the tests that read it."""
+    import rclpy
+    from rclpy.context import Context
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain_id)
+    out = tmp_path_factory.mktemp('sim') / 'rig_bag'
+    try:
+        run = SimRecording(context, out, TICKS, rec={'chunk_size': 64 * 1024,
+                                                     'diagnostics_period': 0.1})
+        run.destroy()            # the data is kept; the nodes must not leak into other tests
+    finally:
+        context.try_shutdown()
+    yield run
+
+
+# ------------------------------------------------------------------------------- bag format
+def joint_state_bytes(i):
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(i * 1_000_000, 1_000_000_000)
+    m.name = list(I.JOINT_NAMES)
+    m.position = [float(i), 0.5, -0.5, 1e-3 * i]
+    m.velocity = [1.0, 2.0, 3.0, 4.0]
+    m.effort = [150.0, 150.0, 150.0, 150.0]
+    return serialize_message(m)
+
+
+@pytest.mark.parametrize('compression', ['zstd', 'lz4', 'none'])
+def test_bag_writer_round_trip(tmp_path, compression):
+    w = bagmod.BagWriter(tmp_path / 'b', compression=compression, chunk_size=16 * 1024)
+    t = w.add_topic('/joint_states', 'sensor_msgs/msg/JointState',
+                    bagmod.message_definition('sensor_msgs/msg/JointState'), [bagmod.qos_dict()])
+    for i in range(2000):
+        w.write(t, i * 1_000_000, joint_state_bytes(i))
+    w.close()
+    assert w.chunks_written > 5
+    msgs, (meta, conns) = read_with_rosbags(tmp_path / 'b')
+    assert [m.position[0] for _, m in msgs['/joint_states']] == list(range(2000))
+    assert [s for s, _ in msgs['/joint_states']] == [i * 1_000_000 for i in range(2000)]
+    assert meta.message_count == 2000
+    assert conns['/joint_states'].ext.offered_qos_profiles[0].depth == 10
+    decoded = read_with_mcap_ros2(tmp_path / 'b')
+    assert [m.position[3] for _, m in decoded['/joint_states']] == [1e-3 * i for i in range(2000)]
+    with open(bagmod.mcap_files(tmp_path / 'b')[0], 'rb') as f:
+        from mcap.reader import make_reader
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert reader.get_header().profile == 'ros2'
+    assert {c.compression for c in summary.chunk_indexes} == {
+        {'zstd': 'zstd', 'lz4': 'lz4', 'none': ''}[compression]}
+    schema = next(iter(summary.schemas.values()))
+    assert schema.encoding == 'ros2msg' and 'MSG: std_msgs/Header' in schema.data.decode()
+    channel = next(iter(summary.channels.values()))
+    assert channel.message_encoding == 'cdr'
+    assert yaml.safe_load(channel.metadata['offered_qos_profiles'])[0]['reliability'] == 'reliable'
+
+
+def test_bag_writer_refuses_out_of_order_and_existing_output(tmp_path):
+    w = bagmod.BagWriter(tmp_path / 'b')
+    t = w.add_topic('/x', 'sensor_msgs/msg/JointState', '', [])
+    w.write(t, 10, joint_state_bytes(0))
+    with pytest.raises(bagmod.BagError, match='log-time order'):
+        w.write(t, 9, joint_state_bytes(1))
+    w.close()
+    with pytest.raises(bagmod.BagError, match='already exists'):
+        bagmod.BagWriter(tmp_path / 'b')
+
+
+def test_split_by_size_and_duration_give_readable_files_with_consistent_metadata(tmp_path):
+    from mcap.reader import make_reader
+    for name, kwargs in (('size', {'max_bag_size': 40_000}), ('duration', {'max_bag_duration': 0.5})):
+        out = tmp_path / name
+        w = bagmod.BagWriter(out, chunk_size=8 * 1024, **kwargs)
+        t = w.add_topic('/joint_states', 'sensor_msgs/msg/JointState',
+                        bagmod.message_definition('sensor_msgs/msg/JointState'), [bagmod.qos_dict()])
+        n = 3000
+        for i in range(n):
+            w.write(t, i * 1_000_000, joint_state_bytes(i))
+        w.close()
+        files = bagmod.mcap_files(out)
+        assert len(files) >= 3, name
+        meta = yaml.safe_load((out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+        assert meta['relative_file_paths'] == [f.name for f in files]
+        assert meta['message_count'] == n
+        assert meta['topics_with_message_count'][0]['message_count'] == n
+        assert sum(f['message_count'] for f in meta['files']) == n
+        seen = 0
+        for f, fmeta in zip(files, meta['files']):
+            with open(f, 'rb') as fh:           # each file on its own: indexed and complete
+                reader = make_reader(fh)
+                st = reader.get_summary().statistics
+                positions = [m.log_time for _, _, m in reader.iter_messages()]
+            assert st.message_count == fmeta['message_count'] == len(positions)
+            assert positions[0] == fmeta['starting_time']['nanoseconds_since_epoch']
+            assert positions[-1] - positions[0] == fmeta['duration']['nanoseconds']
+            assert positions[0] == seen * 1_000_000      # files continue each other, no gap
+            seen += len(positions)
+            if name == 'size':
+                assert f.stat().st_size < 40_000 + 8 * 1024 + 4096
+            else:
+                assert positions[-1] - positions[0] < 0.5e9
+        msgs, (rmeta, _) = read_with_rosbags(out)
+        assert [m.position[0] for _, m in msgs['/joint_states']] == list(range(n))
+        assert rmeta.duration == (n - 1) * 1_000_000 + 1
+
+
+def test_stamp_and_dte_batch_peek_read_the_serialized_bytes():
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+    from gear_rig_sim.cdr_peek import dte_batch_peek, stamp_ns
+    assert stamp_ns(joint_state_bytes(1234)) == 1234 * 1_000_000
+    for label in ('', 'dte_m', 'x' * 13):       # label lengths move the data's alignment
+        m = Float64MultiArray()
+        m.layout.dim = [MultiArrayDimension(label=label, size=100, stride=100)]
+        m.layout.data_offset = I.DTE_HEADER_SIZE
+        head = [0.0] * I.DTE_HEADER_SIZE
+        head[I.H_SEQUENCE] = 77
+        head[I.H_FIRST_TIME] = 0.25 + 1e-5
+        head[I.H_DT] = 1e-5
+        m.data = head + [0.0] * 100
+        assert dte_batch_peek(serialize_message(m)) == (77, 251_000_000)
+
+
+# ------------------------------------------------------------------------------- in-process
+def test_every_published_message_is_in_the_bag_and_decodes_to_what_was_published(sim_bag):
+    run = sim_bag
+    s = run.summary
+    probe_counts, rec_counts = run.counts()
+    assert s['closed_cleanly'] and s['dropped'] == 0
+    for topic in RIG + [I.CLOCK]:
+        assert probe_counts[topic] == s['topics'][topic]['messages'] == TICKS, topic
+    # /diagnostics also carries the recorder's own status; it has at least what the probe got
+    assert s['topics'][I.DIAGNOSTICS]['messages'] >= probe_counts[I.DIAGNOSTICS] > 0
+    seq = s['topics'][f'/{I.DTE_BATCH}']['sequence']
+    assert (seq['first'], seq['last'], seq['gaps'], seq['dropped']) == (1, TICKS, 0, 0)
+
+    msgs, (meta, conns) = read_with_rosbags(run.out)
+    decoded = read_with_mcap_ros2(run.out)
+    for topic, published in run.got.items():
+        assert len(msgs[topic]) == len(decoded[topic]) == s['topics'][topic]['messages'], topic
+    batches = [m for _, m in msgs[f'/{I.DTE_BATCH}']]
+    assert [int(dte_header(b)[I.H_SEQUENCE]) for b in batches] == list(range(1, TICKS + 1))
+    for got, pub, dec in zip(batches, run.got[f'/{I.DTE_BATCH}'], decoded[f'/{I.DTE_BATCH}']):
+        assert np.array_equal(np.asarray(got.data), np.asarray(pub.data))
+        assert np.array_equal(np.asarray(dec[1].data), np.asarray(pub.data))
+    for topic in RIG[:4]:
+        for (stamp, got), pub in zip(msgs[topic], run.got[topic]):
+            assert list(got.name) == list(pub.name)
+            assert np.array_equal(got.position, pub.position)
+            assert np.array_equal(got.effort, pub.effort)
+            assert stamp == ns(pub.header.stamp)          # log time = the sim stamp
+    diag = [m for _, m in decoded[I.DIAGNOSTICS]]
+    assert any(st.name.startswith('recorder_node') for d in diag for st in d.status)
+
+    # log times: sim time, never decreasing, ending at the last tick
+    raw = raw_messages(run.out)
+    times = [r[1] for r in raw]
+    assert times == sorted(times)
+    assert max(times) == TICKS * 10_000_000
+    assert s['duration_s'] == pytest.approx(TICKS * 0.01, abs=0.011)
+    # a batch is logged at its last sample's time, which is its tick's stamp
+    clocks = [ns(c.clock) for c in run.got[I.CLOCK]]
+    batch_times = [r[1] for r in raw if r[0] == f'/{I.DTE_BATCH}']
+    assert batch_times == clocks[-TICKS:]
+
+    # metadata.yaml agrees with the summary and has the QoS the sim offers
+    m = yaml.safe_load((run.out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert m['version'] == 9 and m['storage_identifier'] == 'mcap' and m['ros_distro'] == 'jazzy'
+    counts = {t['topic_metadata']['name']: t['message_count'] for t in m['topics_with_message_count']}
+    assert counts == {t: v['messages'] for t, v in s['topics'].items()}
+    qos = {t['topic_metadata']['name']: t['topic_metadata']['offered_qos_profiles']
+           for t in m['topics_with_message_count']}
+    assert qos[f'/{I.DTE_BATCH}'][0]['reliability'] == 'reliable'
+    hashes = {t['topic_metadata']['name']: t['topic_metadata']['type_description_hash']
+              for t in m['topics_with_message_count']}
+    assert hashes[f'/{I.JOINT_STATES}'].startswith('RIHS01_')
+    assert json.loads((run.out / 'summary.json').read_text())['message_count'] == s['message_count']
+
+
+def test_unknown_type_missing_topic_and_incompatible_qos_warn_and_recording_goes_on(
+        rclpy_context, tmp_path, capfd, monkeypatch):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+    from gear_rig_sim import recorder_node
+
+    real_import = recorder_node.import_message_type
+
+    def no_std_string(type_name):           # as if std_msgs/msg/String were not installed
+        if type_name == 'std_msgs/msg/String':
+            raise ModuleNotFoundError("No module named 'std_msgs.msg.String'")
+        return real_import(type_name)
+    monkeypatch.setattr(recorder_node, 'import_message_type', no_std_string)
+
+    pub_node = rclpy.create_node('fake_publisher', context=rclpy_context)
+    js = pub_node.create_publisher(JointState, '/joint_states', 10)
+    text = pub_node.create_publisher(String, '/sweep/status', 10)
+    rec = make_recorder(rclpy_context, tmp_path / 'bag', topics=['/joint_states', '/not_published'],
+                        no_publisher_warning=0.3, discovery_period=0.1)
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(pub_node)
+    ex.add_node(rec)
+    assert spin_until(ex, lambda: '/joint_states' in rec.topics and '/sweep/status'
+                      in rec.ignored_topics and pub_node.count_subscribers('/joint_states') == 1,
+                      TIMEOUT)
+    # a best-effort publisher cannot serve the recorder's reliable subscription
+    best_effort = pub_node.create_publisher(
+        JointState, '/joint_states', QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+    for i in range(20):
+        msg = JointState()
+        msg.header.stamp.nanosec = i
+        msg.position = [float(i)]
+        js.publish(msg)
+        text.publish(String(data='hello'))
+    assert spin_until(ex, lambda: rec.topics['/joint_states'].count == 20
+                      and rec.topics['/joint_states'].incompatible > 0
+                      and '/not_published' in rec._warned_missing, TIMEOUT)
+    summary = rec.close()
+    err = capfd.readouterr().err
+    assert 'not recording /sweep/status: its type std_msgs/msg/String is not installed' in err
+    assert 'requested topic /not_published has no publisher' in err
+    assert 'offers QoS incompatible' in err and '/joint_states' in err
+    assert summary['topics']['/joint_states']['messages'] == 20
+    assert summary['missing_topics'] == ['/not_published']
+    assert '/sweep/status' in summary['ignored_topics']
+    assert read_with_rosbags(tmp_path / 'bag')[0]['/joint_states'][-1][1].position[0] == 19.0
+    best_effort.destroy()
+    ex.shutdown()
+    rec.destroy_node()
+    pub_node.destroy_node()
+
+
+# ------------------------------------------------------------------------------- processes
+class FakeRig:
+    """Publishes stamped JointStates (position[0] = index) and /clock from this process."""
+
+    def __init__(self, context):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.node = rclpy.create_node('fake_rig', context=context)
+        self.js = self.node.create_publisher(JointState, '/joint_states', 1000)
+        self.clock = self.node.create_publisher(Clock, '/clock', 10)
+        self.status = {}
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
+        self.ex = SingleThreadedExecutor(context=context)
+        self.ex.add_node(self.node)
+        self.sent = 0
+
+    def _on_diag(self, msg):
+        for st in msg.status:
+            if st.name.startswith('recorder_node'):
+                self.status = {kv.key: kv.value for kv in st.values}
+
+    def recorded(self, topic='/joint_states'):
+        return int(self.status.get(f'messages {topic}', -1))
+
+    def wait_subscribed(self, timeout=TIMEOUT):
+        return spin_until(self.ex, lambda: self.node.count_subscribers('/joint_states') > 0
+                          and self.node.count_subscribers('/clock') > 0
+                          and self.recorded() >= 0 and self.recorded('/clock') >= 0, timeout)
+
+    def publish(self, n):
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+        for _ in range(n):
+            i = self.sent
+            m = JointState()
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod((i + 1) * 1_000_000, 1_000_000_000)
+            m.name = list(I.JOINT_NAMES)
+            m.position = [float(i), 0.0, 0.0, 0.0]
+            self.js.publish(m)
+            if i % 10 == 0:
+                self.clock.publish(Clock(clock=m.header.stamp))
+            self.sent += 1
+            if i % 50 == 0:
+                self.ex.spin_once(timeout_sec=0)
+
+    def wait_recorded(self, n, timeout=TIMEOUT):
+        return spin_until(self.ex, lambda: self.recorded() >= n, timeout)
+
+    def destroy(self):
+        self.ex.shutdown()
+        self.node.destroy_node()
+
+
+def start_recorder(ros_env, out, log_path, *params):
+    args = [str(installed_executable('recorder_node')), '--ros-args', '-p', f'output:={out}',
+            '-p', 'diagnostics_period:=0.1', '-p', 'discovery_period:=0.1']
+    for p in params:
+        args += ['-p', p]
+    log = open(log_path, 'w')
+    return subprocess.Popen(args, env=ros_env, stdout=log, stderr=subprocess.STDOUT)
+
+
+@pytest.fixture
+def fake_rig(rclpy_context):
+    rig = FakeRig(rclpy_context)
+    yield rig
+    rig.destroy()
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
+def test_signal_closes_the_bag_cleanly_with_index_and_summary(fake_rig, ros_env, tmp_path, signum):
+    from mcap.reader import make_reader
+    out = tmp_path / 'bag'
+    proc = start_recorder(ros_env, out, tmp_path / 'rec.log', 'chunk_size:=16384')
+    try:
+        assert fake_rig.wait_subscribed(), (tmp_path / 'rec.log').read_text()
+        fake_rig.publish(1500)
+        assert fake_rig.wait_recorded(1500), (fake_rig.status, (tmp_path / 'rec.log').read_text())
+        proc.send_signal(signum)
+        assert proc.wait(timeout=TIMEOUT) == 0, (tmp_path / 'rec.log').read_text()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    files = bagmod.mcap_files(out)
+    assert len(files) == 1 and bagmod.has_footer(files[0])
+    with open(files[0], 'rb') as f:
+        summary = make_reader(f).get_summary()
+    assert summary.chunk_indexes and summary.statistics.message_count >= 1500
+    msgs, _ = read_with_rosbags(out)
+    assert [m.position[0] for _, m in msgs['/joint_states']] == list(range(1500))
+    s = json.loads((out / 'summary.json').read_text())
+    assert s['closed_cleanly'] and s['topics']['/joint_states']['messages'] == 1500
+    assert s['dropped'] == 0
+    assert 'closed' in (tmp_path / 'rec.log').read_text()
+
+
+def count_messages_in_complete_chunks(path):
+    """Independent of recover: read the damaged file chunk by chunk until the damage."""
+    from mcap.records import Chunk, Message
+    from mcap.stream_reader import StreamReader, breakup_chunk
+    n = 0
+    with open(path, 'rb') as f:
+        try:
+            for record in StreamReader(f, emit_chunks=True).records:
+                if isinstance(record, Chunk):
+                    n += sum(isinstance(r, Message) for r in breakup_chunk(record))
+        except Exception:
+            pass
+    return n
+
+
+def test_sigkill_then_recover_gets_back_every_message_of_every_complete_chunk(
+        fake_rig, ros_env, tmp_path):
+    out = tmp_path / 'bag'
+    proc = start_recorder(ros_env, out, tmp_path / 'rec.log', 'chunk_size:=8192',
+                          'chunk_interval:=0.0')
+    try:
+        assert fake_rig.wait_subscribed(), (tmp_path / 'rec.log').read_text()
+        fake_rig.publish(3000)
+        assert fake_rig.wait_recorded(3000), (fake_rig.status, (tmp_path / 'rec.log').read_text())
+        first = fake_rig.status
+        spin_until(fake_rig.ex, lambda: fake_rig.status is not first, TIMEOUT)
+        status = fake_rig.status           # what the recorder held in memory just before the kill
+        proc.kill()                                             # SIGKILL: no chance to close
+        proc.wait(timeout=TIMEOUT)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        subprocess.run([str(Path(sys.executable).parent / 'fastdds'), 'shm', 'clean'],
+                       capture_output=True, timeout=30)
+    [mcap_file] = bagmod.mcap_files(out)
+    assert not bagmod.has_footer(mcap_file)
+    assert not (out / 'summary.json').exists()
+    in_chunks = count_messages_in_complete_chunks(mcap_file)
+    assert in_chunks > 0
+
+    result = subprocess.run([str(installed_executable('recover')), str(out)], env=ros_env,
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert bagmod.has_footer(mcap_file)
+    assert (out / f'{mcap_file.name}.truncated').exists()
+    msgs, (meta, _) = read_with_rosbags(out)
+    got = [int(m.position[0]) for _, m in msgs['/joint_states']]
+    clock_n = len(msgs.get('/clock', []))
+    assert len(got) + clock_n + len(msgs.get('/diagnostics', [])) == in_chunks
+    assert got == list(range(len(got)))                 # a prefix of what was sent, no holes
+    # lost: only the chunk being filled and the messages waiting in the reorder buffer
+    lost = 3000 - len(got)
+    in_memory = int(status['chunk_pending']) + int(status['reorder_buffered'])
+    assert 0 <= lost <= in_memory, (lost, status)
+    assert meta.message_count == in_chunks
+    m = yaml.safe_load((out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert {t['topic_metadata']['name']: t['message_count']
+            for t in m['topics_with_message_count']}['/joint_states'] == len(got)
+    s = json.loads((out / 'summary.json').read_text())
+    assert s['closed_cleanly'] is False and s['topics']['/joint_states']['messages'] == len(got)
