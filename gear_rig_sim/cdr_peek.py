@@ -37,31 +37,47 @@ def _align(pos: int, n: int) -> int:
     return pos + ((-rel) % n)
 
 
+def _data_start(data):
+    """(endianness, layout.data_offset, value count, byte offset of data[0])."""
+    e = _endian(data)
+    u32 = struct.Struct(e + 'I')
+    pos = 4
+    (ndim,) = u32.unpack_from(data, pos)
+    pos += 4
+    if ndim > 64:
+        raise ValueError('implausible dimension count')
+    for _ in range(ndim):
+        (slen,) = u32.unpack_from(data, pos)
+        pos += 4 + slen
+        pos = _align(pos, 4)
+        pos += 8          # size, stride
+    (data_offset,) = u32.unpack_from(data, pos)
+    pos += 4
+    (n,) = u32.unpack_from(data, pos)
+    pos += 4
+    pos = _align(pos, 8)
+    if pos + 8 * n > len(data):
+        raise ValueError('truncated data')
+    return e, data_offset, n, pos
+
+
+def float64_multiarray_values(data):
+    """(layout.data_offset, all data values as a read-only numpy float64 array) of a serialized
+    std_msgs/Float64MultiArray (no copy, no full deserialization)."""
+    import numpy as np
+    e, data_offset, n, pos = _data_start(data)
+    return data_offset, np.frombuffer(data, dtype=np.dtype(e + 'f8'), count=n, offset=pos)
+
+
 def float64_multiarray_header(data, count: int = DTE_HEADER_SIZE):
     """(data_offset, number of data values, the first ``count`` data values) of a
     std_msgs/Float64MultiArray, or None if the bytes are malformed or too short."""
     try:
-        e = _endian(data)
-        u32 = struct.Struct(e + 'I')
-        pos = 4
-        (ndim,) = u32.unpack_from(data, pos)
-        pos += 4
-        if ndim > 64:
-            return None
-        for _ in range(ndim):
-            (slen,) = u32.unpack_from(data, pos)
-            pos += 4 + slen
-            pos = _align(pos, 4)
-            pos += 8          # size, stride
-        (data_offset,) = u32.unpack_from(data, pos)
-        pos += 4
-        (n,) = u32.unpack_from(data, pos)
-        pos += 4
-        pos = _align(pos, 8)
+        e, data_offset, n, pos = _data_start(data)
         k = min(count, n)
         values = struct.unpack_from(f'{e}{k}d', data, pos)
         return data_offset, n, values
-    except (struct.error, IndexError):
+    except (struct.error, IndexError, ValueError):
         return None
 
 

@@ -558,3 +558,101 @@ def test_sigkill_then_recover_gets_back_every_message_of_every_complete_chunk(
             for t in m['topics_with_message_count']}['/joint_states'] == len(got)
     s = json.loads((out / 'summary.json').read_text())
     assert s['closed_cleanly'] is False and s['topics']['/joint_states']['messages'] == len(got)
+
+
+# ------------------------------------------------------------------------------- Rerun
+def rrd_chunks(path):
+    from rerun.chunk import RrdReader
+    return [c for c in RrdReader(path).stream().to_chunks() if not c.is_static]
+
+
+def rrd_rows(path):
+    rows = {}
+    for chunk in rrd_chunks(path):
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    return rows
+
+
+def index_values(path, entity, timeline):
+    import pyarrow as pa
+    out = []
+    for chunk in rrd_chunks(path):
+        if chunk.entity_path == entity and timeline in chunk.timeline_names:
+            col = chunk.to_record_batch().column(timeline)
+            assert pa.types.is_duration(col.type), f'{timeline} is {col.type}, not a duration'
+            out += col.cast(pa.int64()).to_pylist()
+    return out
+
+
+def write_sweep_csv(path, points):
+    from gear_rig_sim.model.sweep import CSV_COLUMNS
+    import csv
+    with open(path, 'w', newline='') as f:
+        w = csv.DictWriter(f, fieldnames=CSV_COLUMNS, restval='0')
+        w.writeheader()
+        for i, (direction, fm, odte) in enumerate(points):
+            w.writerow({'direction': direction, 'point': i, 'mesh_frequency_hz': fm,
+                        'odte_m': odte, 'status': 'ok'})
+
+
+def test_replay_writes_an_rrd_with_the_blueprint_entities_and_sample_counts(sim_bag, tmp_path):
+    from rerun.chunk import RrdReader
+    grid = [1000.0 * 1.1 ** k for k in range(8)]
+    points = [('up', f, 1e-7 * (1 + k)) for k, f in enumerate(grid)]
+    points += [('down', f, 2e-7 * (1 + k)) for k, f in reversed(list(enumerate(grid)))][:7]
+    write_sweep_csv(tmp_path / 'sweep.csv', points)
+    out = tmp_path / 'run.rrd'
+    result = subprocess.run([str(installed_executable('replay')), str(sim_bag.out), '-o', str(out),
+                             '--sweep-csv', str(tmp_path / 'sweep.csv')],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stdout + result.stderr
+    rows = rrd_rows(out)
+    steps = TICKS * 1000                        # steps_per_tick = 1000: the full-rate DTE
+    assert rows['/dte/dte'] == steps
+    assert rows['/dte/backlash_pos'] == rows['/dte/backlash_neg'] == TICKS
+    assert rows['/dte/mesh_state'] == TICKS
+    assert rows['/mesh_frequency'] == TICKS
+    for joint in I.JOINT_NAMES:
+        assert rows[f'/angles/{joint}'] == TICKS
+    for clutch in ('clutch_in', 'clutch_out'):
+        assert rows[f'/clutch/engaged/{clutch}'] == TICKS
+    assert rows['/sweep/odte/up'] == 8 and rows['/sweep/odte/down'] == 7
+    assert rows['/gears/gear1'] == rows['/gears/gear2'] == rows['/gears/mesh'] == TICKS
+    # the timeline is sim time as a duration, ending at the last tick
+    dte_times = index_values(out, '/dte/dte', 'sim_time')
+    assert max(dte_times) == TICKS * 10_000_000 and min(dte_times) == 10_000
+    assert RrdReader(out).blueprints(), 'no blueprint in the .rrd'
+    assert 'full rate' in result.stdout
+
+    # decimated for display: every k-th sample, k printed
+    out2 = tmp_path / 'decimated.rrd'
+    result = subprocess.run([str(installed_executable('replay')), str(sim_bag.out), '-o', str(out2),
+                             '--max-dte-points', '10000'], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert rrd_rows(out2)['/dte/dte'] == 10_000 and 'every 6th' in result.stdout
+    assert '/sweep/odte/up' not in rrd_rows(out2)
+
+
+def test_rerun_mcap_convert_of_a_recorded_bag_plots_with_names_on_a_duration_timeline(
+        sim_bag, tmp_path):
+    rerun = Path(sys.executable).parent / 'rerun'
+    [mcap_file] = bagmod.mcap_files(sim_bag.out)
+    out = tmp_path / 'converted.rrd'
+    result = subprocess.run([str(rerun), 'mcap', 'convert', str(mcap_file), '-o', str(out),
+                             '--timeline-type', 'duration'], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 0, result.stderr
+    rows = rrd_rows(out)
+    for topic in ('joint_states', 'mesh_state', 'clutch_states', 'clutch_engaged'):
+        assert rows[f'/{topic}/position'] == TICKS, topic
+    times = index_values(out, '/joint_states/position', 'message_log_time')
+    assert max(times) == TICKS * 10_000_000            # sim time, not a 1970 date
+    names = {}
+    for chunk in rrd_chunks(out):
+        batch = chunk.to_record_batch()
+        if 'SeriesLines:names' in batch.schema.names:
+            names[chunk.entity_path] = batch.column('SeriesLines:names')[0].as_py()
+    assert names['/joint_states/position'] == list(I.JOINT_NAMES)
+    assert names['/mesh_state/position'] == list(I.MESH_NAMES)
+    assert names['/clutch_engaged/position'] == ['clutch_in', 'clutch_out']
