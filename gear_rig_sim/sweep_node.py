@@ -117,6 +117,7 @@ SWEEP_OWNED = {
     'steps_per_tick': 'the sweep sizes ticks to its windows',
     'step_ticks': 'the sweep sets it for every ~/step call',
     'paused': 'the sweep pauses the sim (and restores the old value)',
+    'real_time_factor': 'the sweep sets 0 while it steps (and restores the old value)',
 }
 #: At most this many ticks per ~/step call (the sim's dte_batch history is 1000 deep).
 MAX_CALL_TICKS = 500
@@ -126,6 +127,10 @@ MAX_TICK_STEPS = int(BY_NAME['steps_per_tick'].maximum)
 WATCHDOG_S = 0.1
 #: How long the sim's graph entities may be missing before the sim counts as vanished.
 VANISH_GRACE_S = 1.0
+
+#: Sim parameters the sweep changes on its own account, restored when it ends.
+#: real_time_factor 0 only thins the sim's state topics while it is stepped (paused).
+RESTORED = ('paused', 'steps_per_tick', 'step_ticks', 'speed_ramp_rate', 'real_time_factor')
 
 EXIT_CODES = {'done': 0, 'failed': 1, 'bad_parameters': 2, 'stopped': 3, 'interrupted': 130}
 SPEED_UNITS = ('hz', 'rpm')
@@ -605,6 +610,12 @@ class SweepNode(Node):
         response.message = f'stopping after {len(self._rows)} completed points'
         return response
 
+    def flush(self, timeout_s: float = 1.0) -> None:
+        """Give the result topics' readers a moment to acknowledge before the process ends."""
+        from rclpy.duration import Duration
+        for pub in (self._pub_point, self._pub_odte, self._pub_summary):
+            pub.wait_for_all_acked(Duration(seconds=timeout_s))
+
     def interrupt(self) -> None:
         """A signal ends the process: keep what is measured, write the summary (no ROS calls)."""
         if self._state != 'running':
@@ -615,16 +626,19 @@ class SweepNode(Node):
 
     # ------------------------------------------------------------------ waiting
     async def _until(self, cond, deadline: float, what: str, point: str = '') -> None:
-        while not cond():
-            if self._stop:
-                raise SweepStopped()
-            self._check_sim_present(point)
+        while True:
+            # the budget first: a point that took too long failed, even if it is done now
             if time.monotonic() > deadline:
                 present = self._sim_ready and self._sim_present()
                 raise SweepError(f'{point}{what}: no answer within the {self._timeout_name} '
                                  f'of {self._timeout_len:g} s wall'
                                  + ('' if present or not self._sim_ready
                                     else f'; {self._cfg.sim_node} is gone'))
+            if cond():
+                return
+            if self._stop:
+                raise SweepStopped()
+            self._check_sim_present(point)
             await _Yield()
 
     def _arm(self, name: str) -> None:
@@ -656,19 +670,21 @@ class SweepNode(Node):
         await self._until(fut.done, self._deadline, f'{self._cfg.sim_node}/{name}', point)
         return fut.result()
 
-    async def _set(self, values: dict, point: str, what: str) -> None:
-        """Set ``values`` on the sim in one atomic change (one revision)."""
-        params = [Parameter(k, value=v) for k, v in values.items()]
-        fut = self._params.set_parameters_atomically(params)
+    def _send_set(self, values: dict) -> Future:
+        """Send one atomic change (one revision of the sim)."""
+        self._current.update(values)
+        return self._params.set_parameters_atomically(
+            [Parameter(k, value=v) for k, v in values.items()])
+
+    async def _await_set(self, fut: Future, values: dict, point: str, what: str) -> None:
         await self._until(fut.done, self._deadline, 'set_parameters_atomically', point)
         result = fut.result().result
         if not result.successful:
             raise SweepError(f'{point}{self._cfg.sim_node} refused {what} '
                              f'({", ".join(f"{k}={v!r}" for k, v in values.items())}): '
                              f'{result.reason}')
-        self._current.update(values)
-        if self._revision is not None:
-            self._revision += 1
+        if self._rev_latest is not None:
+            self._rev_latest += 1
 
     async def _get(self, names: list[str]) -> dict:
         fut = self._params.get_parameters(names)
@@ -734,11 +750,11 @@ class SweepNode(Node):
             raise SweepError(f'{label}the sim was re-initialised during the sweep (epoch '
                              f'{int(h[I.H_EPOCH])}, the sweep reset it to {self._epoch})')
         rev = int(h[I.H_REVISION])
-        if self._revision is None:
-            self._revision = rev
-        elif rev != self._revision:
+        if ctx['rev'] is None:               # the first batch after the reset
+            ctx['rev'] = self._rev_latest = rev
+        elif rev != ctx['rev']:
             raise SweepError(f'{label}dte_batch {seq} runs with parameter revision {rev}, '
-                             f'expected {self._revision}: another client changed the sim '
+                             f'expected {ctx["rev"]}: another client changed the sim '
                              'during the sweep')
         f = ctx['f']
         if h[I.H_MESH_FREQUENCY] != f or h[I.H_MESH_FREQUENCY_END] != f:
@@ -754,17 +770,10 @@ class SweepNode(Node):
         self._last_dte = float(s[-1])
         self._sim_steps += s.size
 
-    async def _run_call(self, ctx: dict, label: str):
-        """One ~/step call of ``ctx['ticks']`` ticks; returns the last batch."""
-        while self._inbox:                   # anything here now was not asked for
-            item = self._inbox.popleft()
-            if isinstance(item, Exception):
-                raise SweepError(f'{label}unreadable dte_batch: {item}')
-            if int(item[0][I.H_SEQUENCE]) >= self._next_seq:
-                raise SweepError(f'{label}the sim published tick {int(item[0][I.H_SEQUENCE])} '
-                                 'that the sweep did not step (is it playing, or is another '
-                                 'client stepping it?)')
-        fut = self._sim['step'].call_async(Trigger.Request())
+    async def _collect(self, call: '_Call', ctx: dict, fut, label: str, on_first) -> tuple:
+        """Wait for the answer of one ~/step call and its ``call.ticks`` batches; return the
+        last batch. ``on_first()`` runs once the first batch is in (the sim is then busy in
+        this call's ticks)."""
         got = 0
         last = None
 
@@ -775,22 +784,133 @@ class SweepNode(Node):
                 if isinstance(item, Exception):
                     raise SweepError(f'{label}unreadable dte_batch: {item}')
                 h, s = item
-                if int(h[I.H_SEQUENCE]) < self._next_seq and got == 0:
+                if got == 0 and int(h[I.H_SEQUENCE]) < self._next_seq:
                     continue                 # published before the sweep's reset
                 self._check_batch(h, s, ctx, label)
                 got += 1
                 last = item
-                if got > ctx['ticks']:
-                    raise SweepError(f'{label}more batches than the {ctx["ticks"]} ticks '
-                                     'stepped')
+                if got == 1:
+                    on_first()
+                if got > call.ticks:
+                    raise SweepError(f'{label}more batches than the {call.ticks} ticks stepped')
             if fut.done():
                 r = fut.result()
                 if not r.success:
                     raise _StepFailed(r.message)
-            return fut.done() and got == ctx['ticks']
+            return fut.done() and got == call.ticks
 
         await self._until(progressed, self._deadline, f'{self._cfg.sim_node}/step', label)
         return last
+
+    def _calls(self) -> list['_Call']:
+        n = len(self._plan)
+        ticks = tick_plan(self._cfg.settle_steps, self._cfg.average_steps)
+        out = []
+        for i, (direction, f) in enumerate(self._plan):
+            for j, (steps, k) in enumerate(ticks):
+                out.append(_Call(i, n, direction, float(f), steps, k, j == 0,
+                                 j == len(ticks) - 1))
+        return out
+
+    def _change_for(self, call: '_Call') -> dict:
+        want = {'mesh_frequency': call.f, 'steps_per_tick': call.steps, 'step_ticks': call.ticks}
+        return {k: v for k, v in want.items() if self._current.get(k) != v}
+
+    async def _sweep(self) -> None:
+        """Every point, one ~/step call after another.
+
+        Pipelined: the parameter change of the next call goes out as soon as the first batch of
+        the current one is in, so the sim (which serves one request at a time) applies it after
+        the current call's ticks, at the next call's first tick; the batch checks would catch it
+        otherwise. A finished point's row is computed and written while the sim runs the next.
+        """
+        calls = self._calls()
+        pre = None                            # (call index, change, future) sent ahead
+        for k, call in enumerate(calls):
+            label = call.label
+            if call.first:
+                self._arm('point_timeout')
+                self._point_t0 = time.monotonic()
+            if pre is not None and pre[0] == k:
+                await self._await_set(pre[2], pre[1], label, 'the next point')
+                pre = None
+            else:
+                change = self._change_for(call)
+                if change:
+                    await self._await_set(self._send_set(change), change, label,
+                                          'the next point')
+            self._check_inbox_empty(label)
+            ctx = {'f': call.f, 'steps': call.steps, 'rev': self._rev_latest}
+            fut = self._sim['step'].call_async(Trigger.Request())
+            self._emit_stash()                # overlaps with the sim's ticks
+
+            def send_next(k=k):
+                nonlocal pre
+                if k + 1 < len(calls):
+                    change = self._change_for(calls[k + 1])
+                    if change:
+                        pre = (k + 1, change, self._send_set(change))
+            try:
+                last = await self._collect(call, ctx, fut, label, send_next)
+            except _StepFailed as exc:
+                if 'fault' not in str(exc):
+                    raise SweepError(f'{label}{self._cfg.sim_node}/step failed: {exc}') from None
+                row = self._base_row(call)
+                row.update({c: float('nan') for c in CSV_COLUMNS if c not in row})
+                row['status'] = f'fault: {exc}'
+                self._emit(row, call, None)
+                raise SweepError(f'{label}numerical fault: {exc}') from None
+            if call.last:
+                self._point_walls.append(time.monotonic() - self._point_t0)
+                self._stash = (call, last)
+        self._emit_stash()
+
+    def _check_inbox_empty(self, label: str) -> None:
+        while self._inbox:                   # anything here now was not asked for
+            item = self._inbox.popleft()
+            if isinstance(item, Exception):
+                raise SweepError(f'{label}unreadable dte_batch: {item}')
+            if self._next_seq is not None and int(item[0][I.H_SEQUENCE]) >= self._next_seq:
+                raise SweepError(f'{label}the sim published tick {int(item[0][I.H_SEQUENCE])} '
+                                 'that the sweep did not step (is it playing, or is another '
+                                 'client stepping it?)')
+
+    def _base_row(self, call: '_Call') -> dict:
+        return {'direction': call.direction, 'point': call.point, 'mesh_frequency_hz': call.f,
+                'shaft_speed_rpm': 60.0 * call.f / self._teeth}
+
+    def _emit_stash(self, publish: bool = True) -> None:
+        """Compute, write and publish the row of the point whose batches are all in."""
+        if self._stash is None:
+            return
+        call, (h, s) = self._stash
+        self._stash = None
+        row = self._base_row(call)
+        acc = accumulate_samples(s, float(h[I.H_DTE_BEFORE]), float(h[I.H_HALF_BACKLASH]))
+        acc[K.A_IN_DISENGAGED] = h[I.H_CLUTCH_IN_DISENGAGED]
+        acc[K.A_OUT_DISENGAGED] = h[I.H_CLUTCH_OUT_DISENGAGED]
+        acc[K.A_IN_EVENTS] = h[I.H_CLUTCH_IN_EVENTS]
+        acc[K.A_OUT_EVENTS] = h[I.H_CLUTCH_OUT_EVENTS]
+        acc[K.A_SUM_THETA1] = h[I.H_SUM_THETA1]
+        acc[K.A_SUM_THETA2] = h[I.H_SUM_THETA2]
+        stats = from_accumulator(acc).as_dict()
+        stats.pop('steps')
+        row.update(stats)
+        row['status'] = 'ok'
+        self._emit(row, call, float(h[I.H_FIRST_TIME] + (s.size - 1) * h[I.H_DT]), publish)
+
+    def _emit(self, row: dict, call: '_Call', end_time, publish: bool = True) -> None:
+        self._rows.append(row)
+        self._csv.append(row)
+        if not publish:
+            return
+        self._publish_point(row, end_time)
+        if row['status'] == 'ok':
+            self.get_logger().info(
+                f'point {call.point + 1}/{call.points} {call.direction:>4} {call.f:9.2f} Hz  '
+                f'ODTE {row["odte_m"]:.4e} m  ({100.0 * (call.point + 1) / call.points:.1f} %)')
+        self._publish_diagnostics(call.point + 1, call.points, call.direction, call.f,
+                                  row['odte_m'])
 
     # ------------------------------------------------------------------ the sweep
     async def _run(self, cfg: SweepConfig):
@@ -798,7 +918,7 @@ class SweepNode(Node):
         self._rows = []
         self._t0 = time.monotonic()
         self._sim_ready = False
-        self._revision = None
+        self._rev_latest = None
         self._epoch = None
         self._next_seq = None
         self._next_step = None
@@ -810,38 +930,28 @@ class SweepNode(Node):
         self._model_values = None
         self._plan = []
         self._point_walls = []
-        self._end_time = 0.0
+        self._stash = None
+        self._t_swept = None
         self._timeout_name, self._timeout_len = 'sim_timeout', cfg.sim_timeout
         self._inbox.clear()
         log = self.get_logger()
         try:
             self._csv = CsvAppender(cfg.csv_path)
         except OSError as exc:
+            self._csv = None
             self._finish('failed', f'cannot write {cfg.csv_path}: {exc}', restore_ok=False)
             return
         try:
             await self._prepare(cfg)
-            n = len(self._plan)
-            for i, (direction, f) in enumerate(self._plan):
-                t_point = time.monotonic()
-                row = await self._point(i, n, direction, f)
-                self._point_walls.append(time.monotonic() - t_point)
-                self._rows.append(row)
-                self._csv.append(row)
-                self._publish_point(row)
-                if row['status'] != 'ok':
-                    raise SweepError(f'point {i + 1}/{n} ({direction} {f:.1f} Hz): '
-                                     f'{row["status"]}')
-                log.info(f'point {i + 1}/{n} {direction:>4} {f:9.2f} Hz  ODTE '
-                         f'{row["odte_m"]:.4e} m  ({100.0 * (i + 1) / n:.1f} %)')
-                self._publish_diagnostics(i + 1, n, direction, f, row['odte_m'])
+            await self._sweep()
             outcome, error = 'done', None
         except SweepStopped:
-            outcome, error = 'stopped', f'stopped through ~/stop after {len(self._rows)} points'
+            outcome, error = 'stopped', 'stopped through ~/stop'
         except SweepError as exc:
             outcome, error = 'failed', str(exc)
         except Exception as exc:       # a bug must still end the sweep visibly
             outcome, error = 'failed', f'{type(exc).__name__}: {exc}'
+        self._emit_stash()
         if outcome != 'done':
             log.error(f'sweep {outcome}: {error}; {len(self._rows)} completed points are in '
                       f'{cfg.csv_path}')
@@ -850,7 +960,8 @@ class SweepNode(Node):
                 self._stop = False
                 self._arm('point_timeout')
                 self._deadline = min(self._deadline, time.monotonic() + 5.0)
-                await self._set(self._restore, '', 'the restore of its settings')
+                await self._await_set(self._send_set(self._restore), self._restore, '',
+                                      'the restore of its settings')
             except (SweepError, SweepStopped) as exc:
                 log.warning(f'could not restore the sim settings {self._restore}: {exc}')
         self._finish(outcome, error)
@@ -869,19 +980,17 @@ class SweepNode(Node):
                           f'~/step, ~/reset and {self._sub_topic})')
         self._sim_ready = True
         self._arm('point_timeout')
-        owned = ['paused', 'steps_per_tick', 'step_ticks', 'speed_ramp_rate', 'mesh_frequency']
-        old = await self._get(owned)
+        old = await self._get(list(RESTORED) + ['mesh_frequency'])
         r = await self._call('pause')
         if not r.success:
             raise SweepError(f'before the first point: {cfg.sim_node}/pause failed: {r.message}')
         self._current = dict(old, paused=True)
         # what the sweep changes on its own account goes back when it ends
-        self._restore = {k: old[k] for k in ('steps_per_tick', 'step_ticks', 'speed_ramp_rate',
-                                             'paused')}
-        # everything in one atomic change: a refusal leaves the sim as it was
+        self._restore = {k: old[k] for k in RESTORED}
         ticks = tick_plan(cfg.settle_steps, cfg.average_steps)
         values = dict(cfg.sim_values)
-        values.update(speed_ramp_rate=0.0, steps_per_tick=ticks[0][0], step_ticks=ticks[0][1])
+        values.update(speed_ramp_rate=0.0, real_time_factor=0.0, steps_per_tick=ticks[0][0],
+                      step_ticks=ticks[0][1])
         teeth_values = await self._get(['gear1_teeth']) if 'gear1_teeth' not in values else \
             {'gear1_teeth': values['gear1_teeth']}
         self._teeth = int(teeth_values['gear1_teeth'])
@@ -890,7 +999,9 @@ class SweepNode(Node):
         except ParameterError as exc:
             raise SweepError(f'before the first point: {exc}') from None
         values['mesh_frequency'] = float(self._plan[0][1])
-        await self._set(values, 'before the first point: ', 'the sweep settings')
+        # everything in one atomic change: a refusal leaves the sim as it was
+        await self._await_set(self._send_set(values), values, 'before the first point: ',
+                              'the sweep settings')
         self._model_values = await self._get([p.name for p in MODEL_PARAMETERS])
         self._inbox.clear()
         r = await self._call('reset')
@@ -898,54 +1009,18 @@ class SweepNode(Node):
         if not r.success or m is None:
             raise SweepError(f'before the first point: {cfg.sim_node}/reset answered '
                              f'{r.success}, {r.message!r} (expected "... at tick N (epoch E)")')
+        self._t_swept = time.monotonic()
         self._next_seq = int(m.group(1)) + 1
         self._epoch = int(m.group(2))
-        self._reset_tick = int(m.group(1))
-        log.info(f'{cfg.sim_node} reset at tick {self._reset_tick}; sweeping '
+        log.info(f'{cfg.sim_node} reset at tick {m.group(1)}; sweeping '
                  f'{len(self._plan)} points, {cfg.direction}, '
                  f'{self._plan[0][1]:g}..{max(f for _, f in self._plan):g} Hz, windows '
                  f'{cfg.settle_steps}/{cfg.average_steps} steps, ticks {ticks}')
 
-    async def _point(self, i: int, n: int, direction: str, f: float) -> dict:
-        cfg = self._cfg
-        label = f'point {i + 1}/{n} ({direction} {f:.1f} Hz): '
-        self._arm('point_timeout')
-        row = {'direction': direction, 'point': i, 'mesh_frequency_hz': f,
-               'shaft_speed_rpm': 60.0 * f / self._teeth}
-        last = None
-        for steps, ticks in tick_plan(cfg.settle_steps, cfg.average_steps):
-            want = {'mesh_frequency': float(f), 'steps_per_tick': steps, 'step_ticks': ticks}
-            change = {k: v for k, v in want.items() if self._current.get(k) != v}
-            if change:
-                await self._set(change, label, 'the next point')
-            try:
-                last = await self._run_call({'f': float(f), 'steps': steps, 'ticks': ticks},
-                                            label)
-            except _StepFailed as exc:
-                if 'fault' not in str(exc):
-                    raise SweepError(f'{label}{cfg.sim_node}/step failed: {exc}') from None
-                row.update({k: float('nan') for k in CSV_COLUMNS if k not in row})
-                row['status'] = f'fault: {exc}'
-                return row
-        h, s = last
-        acc = accumulate_samples(s, float(h[I.H_DTE_BEFORE]), float(h[I.H_HALF_BACKLASH]))
-        acc[K.A_IN_DISENGAGED] = h[I.H_CLUTCH_IN_DISENGAGED]
-        acc[K.A_OUT_DISENGAGED] = h[I.H_CLUTCH_OUT_DISENGAGED]
-        acc[K.A_IN_EVENTS] = h[I.H_CLUTCH_IN_EVENTS]
-        acc[K.A_OUT_EVENTS] = h[I.H_CLUTCH_OUT_EVENTS]
-        acc[K.A_SUM_THETA1] = h[I.H_SUM_THETA1]
-        acc[K.A_SUM_THETA2] = h[I.H_SUM_THETA2]
-        stats = from_accumulator(acc).as_dict()
-        stats.pop('steps')
-        row.update(stats)
-        row['status'] = 'ok'
-        self._end_time = float(h[I.H_FIRST_TIME] + (s.size - 1) * h[I.H_DT])
-        return row
-
     # ------------------------------------------------------------------ publishing
-    def _publish_point(self, row: dict) -> None:
+    def _publish_point(self, row: dict, end_time) -> None:
         js = JointState()
-        ns = int(round(self._end_time * 1e9))
+        ns = int(round((end_time or 0.0) * 1e9))
         js.header.stamp.sec, js.header.stamp.nanosec = ns // 10**9, ns % 10**9
         js.name = [f'odte_{row["direction"]}']
         js.position = [float(row['odte_m'])]
@@ -985,6 +1060,8 @@ class SweepNode(Node):
         self._outcome, self._error = outcome, error
         self._state = outcome
         if self._csv is not None:
+            if getattr(self, '_stash', None) is not None:
+                self._emit_stash(publish=restore_ok and self.context.ok())
             self._csv.close()
         rows = list(self._rows)
         summary = summarize(rows)
@@ -994,8 +1071,8 @@ class SweepNode(Node):
             'csv': str(cfg.csv_path), 'rows': len(rows), 'planned_points': len(self._plan),
             'inputs': {
                 'sim_node': cfg.sim_node,
-                'sweep': {'f_start_hz': self._plan[0][1] if self._plan else None,
-                          'f_stop_hz': max((f for _, f in self._plan), default=None),
+                'sweep': {'grid_hz': ([min(f for _, f in self._plan),
+                                       max(f for _, f in self._plan)] if self._plan else None),
                           'f_start': cfg.f_start, 'f_stop': cfg.f_stop,
                           'speed_unit': cfg.speed_unit, 'ratio': cfg.ratio,
                           'points': cfg.points, 'direction': cfg.direction,
@@ -1006,6 +1083,10 @@ class SweepNode(Node):
                 'tick_plan': [list(t) for t in tick_plan(cfg.settle_steps, cfg.average_steps)],
             },
             'timing': {'wall_time_s': round(wall, 3),
+                       'setup_wall_s': (round(self._t_swept - self._t0, 3)
+                                        if self._t_swept else None),
+                       'sweep_wall_s': (round(time.monotonic() - self._t_swept, 3)
+                                        if self._t_swept else None),
                        'point_wall_mean_s': (round(float(np.mean(self._point_walls)), 6)
                                              if self._point_walls else None),
                        'sim_steps': self._sim_steps,
@@ -1020,14 +1101,35 @@ class SweepNode(Node):
         if restore_ok and self.context.ok():
             self._pub_summary.publish(String(data=text))
             self._publish_diagnostics(len(rows), len(self._plan))
-        level = self.get_logger().info if outcome == 'done' else self.get_logger().warning
         jumps = ', '.join(f'{d} {len(j)}' for d, j in summary['jumps'].items()) or 'none'
         band = summary['multivalued_band_hz']
-        level(f'sweep {outcome}: {len(rows)}/{len(self._plan)} points in {wall:.1f} s wall '
-              f'({cfg.csv_path}, {cfg.json_path}); jumps: {jumps}; multi-valued band: '
-              + (f'{band[0]:.1f}-{band[1]:.1f} Hz' if band else 'none'))
+        text = (f'sweep {outcome}: {len(rows)}/{len(self._plan)} points in {wall:.1f} s wall '
+                f'({cfg.csv_path}, {cfg.json_path}); jumps: {jumps}; multi-valued band: '
+                + (f'{band[0]:.1f}-{band[1]:.1f} Hz' if band else 'none'))
+        # (rclpy refuses two severities from one call site)
+        if outcome == 'done':
+            self.get_logger().info(text)
+        else:
+            self.get_logger().warning(text)
         if self.get_parameter('exit_when_done').value and not self.exit_future.done():
             self.exit_future.set_result(outcome)
+
+
+@dataclass
+class _Call:
+    """One ~/step call: ``ticks`` ticks of ``steps`` at mesh frequency ``f``."""
+    point: int
+    points: int
+    direction: str
+    f: float
+    steps: int
+    ticks: int
+    first: bool          # the first call of its point (the speed changes)
+    last: bool           # its last tick is the point's average window
+
+    @property
+    def label(self) -> str:
+        return f'point {self.point + 1}/{self.points} ({self.direction} {self.f:.1f} Hz): '
 
 
 class _StepFailed(Exception):
@@ -1047,6 +1149,7 @@ def main(args=None):
     idle_at_signal = False
     try:
         executor.spin_until_future_complete(node.exit_future)
+        node.flush()
     except (KeyboardInterrupt, ExternalShutdownException):
         idle_at_signal = node.state != 'running'
         node.interrupt()

@@ -15,3 +15,74 @@ def spin_until(executor, predicate, timeout):
         if time.monotonic() >= deadline:
             return False
         executor.spin_once(timeout_sec=0.01)
+
+
+class RigHarness:
+    """A sim node and any other nodes on one executor, plus a client node that records topics.
+
+    The reusable form of test_sim_node.py's Probe pattern::
+
+        h = RigHarness(context, sim_overrides={'paused': True})
+        h.record('/sweep/odte', JointState)
+        h.add(SweepNode(context=context, parameter_overrides=[...]))
+        assert h.spin(lambda: ...)
+        h.close()
+    """
+
+    def __init__(self, context, sim_overrides=None, timeout=10.0):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.parameter import Parameter
+
+        from gear_rig_sim.sim_node import SimNode
+        self.context = context
+        self.timeout = timeout
+        params = [Parameter(k, value=v) for k, v in (sim_overrides or {}).items()]
+        self.sim = SimNode(context=context, parameter_overrides=params)
+        self.client = rclpy.create_node('rig_harness_client', context=context)
+        self.ex = SingleThreadedExecutor(context=context)
+        self.nodes = [self.sim, self.client]
+        for n in self.nodes:
+            self.ex.add_node(n)
+        self.got = {}
+
+    def add(self, node):
+        """Put another node on the executor (it is destroyed by close())."""
+        self.nodes.append(node)
+        self.ex.add_node(node)
+        return node
+
+    def remove(self, node):
+        """Take a node off the executor and destroy it (e.g. to make the sim vanish)."""
+        self.ex.remove_node(node)
+        self.nodes.remove(node)
+        node.destroy_node()
+
+    def record(self, topic, msg_type, qos=None):
+        """Append every message on ``topic`` to ``self.got[topic]`` (reliable, deep, or ``qos``)."""
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        bucket = self.got.setdefault(topic, [])
+        self.client.create_subscription(
+            msg_type, topic, bucket.append,
+            qos or QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
+        return bucket
+
+    def spin(self, predicate, timeout=None):
+        return spin_until(self.ex, predicate, self.timeout if timeout is None else timeout)
+
+    def call(self, service, srv_type=None, request=None, timeout=None):
+        """Call ``service`` from the client node and return the response (None on timeout)."""
+        if srv_type is None:
+            from std_srvs.srv import Trigger as srv_type
+        cli = self.client.create_client(srv_type, service)
+        if not self.spin(cli.service_is_ready, timeout):
+            return None
+        fut = cli.call_async(request or srv_type.Request())
+        self.spin(fut.done, timeout)
+        self.client.destroy_client(cli)
+        return fut.result() if fut.done() else None
+
+    def close(self):
+        self.ex.shutdown()
+        for n in self.nodes:
+            n.destroy_node()

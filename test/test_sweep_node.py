@@ -1,0 +1,504 @@
+"""sweep_node: exact agreement with the offline sweep, result topics, failures, cross-process."""
+import json
+import math
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from helpers import RigHarness, spin_until
+
+from gear_rig_sim import interface as I
+from gear_rig_sim.model import GearPair
+from gear_rig_sim.model import kernel as K
+from gear_rig_sim.model.analysis import summarize
+from gear_rig_sim.model.metrics import accumulate_samples, from_accumulator, new_accumulator
+from gear_rig_sim.model.params import ParameterError
+from gear_rig_sim.model.sweep import (CSV_COLUMNS, Rig, SweepSpec, frequency_grid, read_csv,
+                                      run_sweep, write_csv)
+
+TIMEOUT = 30.0
+#: Across the NC resonance with small windows (48 points, 1.2e6 steps).
+NC = dict(f_start=2000.0, f_stop=3200.0, ratio=1.02, direction='updown', settle_steps=20000,
+          average_steps=5000)
+
+
+def spec(values=None, **sweep):
+    return SweepSpec(values=dict(values or {}), **{**NC, **sweep})
+
+
+@pytest.fixture(scope='module')
+def nc_reference():
+    return run_sweep(spec())
+
+
+def sweep_params(tmp_path, **kw):
+    from rclpy.parameter import Parameter
+    p = {**NC, 'output_dir': str(tmp_path), 'exit_when_done': False, **kw}
+    return [Parameter(k, value=v) for k, v in p.items()]
+
+
+@pytest.fixture
+def rig(rclpy_context):
+    holder = []
+
+    def make(sim=None, **overrides):
+        h = RigHarness(rclpy_context, {'paused': True, **(sim or {})}, timeout=TIMEOUT)
+        holder.append(h)
+        return h
+    yield make
+    for h in holder:
+        h.close()
+
+
+def run_in_process(h, tmp_path, **params):
+    from gear_rig_sim.sweep_node import SweepNode
+    node = h.add(SweepNode(context=h.context, parameter_overrides=sweep_params(tmp_path,
+                                                                                **params)))
+    assert h.spin(lambda: node.state not in ('idle', 'running'), TIMEOUT), 'sweep never ended'
+    return node
+
+
+# ---------------------------------------------------------------------------- pieces
+def test_cdr_parser_reads_what_rclpy_serializes():
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    from gear_rig_sim.sweep_node import parse_float64_multiarray, split_dte_batch
+    rng = np.random.default_rng(1)
+    for labels in ([], ['a'], ['dte_m'], ['xyz', ''], ['abcd', 'efghijk', 'l']):
+        for n in (0, 1, 3, 17, 1016):
+            msg = Float64MultiArray()
+            msg.layout.dim = [MultiArrayDimension(label=lb, size=i + 2, stride=3 * i + 1)
+                              for i, lb in enumerate(labels)]
+            msg.layout.data_offset = min(n, 5)
+            msg.data = rng.standard_normal(n).tolist()
+            offset, dims, data = parse_float64_multiarray(serialize_message(msg))
+            assert offset == msg.layout.data_offset
+            assert dims == [(d.label, d.size, d.stride) for d in msg.layout.dim]
+            np.testing.assert_array_equal(data, np.asarray(msg.data))
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label='dte_m', size=3, stride=3)]
+    msg.layout.data_offset = I.DTE_HEADER_SIZE
+    msg.data = list(range(I.DTE_HEADER_SIZE + 3))
+    h, s = split_dte_batch(serialize_message(msg))
+    assert list(h) == list(range(16)) and list(s) == [16, 17, 18]
+    with pytest.raises(ValueError):
+        parse_float64_multiarray(serialize_message(msg)[:40])
+
+
+@pytest.mark.parametrize('values', [{}, {'clutch_config': 'CB', 'excitation': 'driver'}])
+def test_accumulate_samples_is_the_kernel_bit_for_bit(values):
+    g = GearPair.from_values(values)
+    rig = Rig(g, 2600.0)
+    rig.run(30000)
+    acc = new_accumulator()
+    K.init_accumulator(rig.y, rig.clock, g.p, acc)
+    before = acc[K.A_LAST_DTE]
+    dte = np.empty(7777)
+    rig.run(dte.size, dte_out=dte, acc=acc)
+    mine = accumulate_samples(dte, before, g.half_backlash)
+    dte_part = [K.A_N, K.A_SUM_DDTE2, K.A_SUM_DTE, K.A_SUM_DTE2, K.A_MIN, K.A_MAX,
+                K.A_BACKSIDE, K.A_SEPARATED, K.A_LAST_DTE, K.A_REF]
+    np.testing.assert_array_equal(mine[dte_part], acc[dte_part])
+    for i in set(range(K.A_SIZE)) - set(dte_part) - {K.A_LAST_IN, K.A_LAST_OUT}:
+        mine[i] = acc[i]
+    assert from_accumulator(mine) == from_accumulator(acc)
+
+
+def test_tick_plan_makes_the_average_window_one_tick():
+    from gear_rig_sim.sweep_node import MAX_CALL_TICKS, tick_plan
+    assert tick_plan(100_000, 10_000) == [(10_000, 11)]
+    assert tick_plan(0, 5000) == [(5000, 1)]
+    assert tick_plan(7000, 3000) == [(3000, 2), (1000, 1), (3000, 1)]
+    assert tick_plan(500, 3000) == [(500, 1), (3000, 1)]
+    big = tick_plan(1000 * 1000, 1000)
+    assert sum(k for _, k in big) == 1001 and max(k for _, k in big) <= MAX_CALL_TICKS
+    for settle, avg in ((100_000, 10_000), (7000, 3000), (12345, 678), (0, 1)):
+        plan = tick_plan(settle, avg)
+        assert sum(s * k for s, k in plan) == settle + avg and plan[-1][0] == avg
+
+
+def test_point_layout_constants_follow_the_csv_columns():
+    from gear_rig_sim import sweep_node as S
+    assert S.POINT_FIELDS == tuple(c for c in CSV_COLUMNS if c != 'status')
+    assert S.POINT_SIZE == len(S.POINT_FIELDS)
+    for name, idx in [(n, getattr(S, n)) for n in dir(S) if n.startswith('P_')]:
+        assert 0 <= idx < S.POINT_SIZE, name
+    assert S.POINT_FIELDS[S.P_ODTE] == 'odte_m'
+    assert S.POINT_FIELDS[S.P_GEAR2_DISPLACEMENT] == 'gear2_displacement_rad'
+    assert S.POINT_FIELDS[S.P_CLUTCH_IN_EVENTS] == 'clutch_in_disengage_events'
+
+
+@pytest.mark.parametrize('params,name,words', [
+    ({'f_start': 5000.0, 'f_stop': 1000.0}, 'f_start', 'below f_stop'),
+    ({'f_start': 2000.0, 'f_stop': 2000.0}, 'f_start', 'below f_stop'),
+    ({'direction': 'sideways'}, 'direction', 'sideways'),
+    ({'points': 1}, 'points', '>= 2'),
+    ({'sim_parameters': ['backlash=-1']}, 'sim_parameters', 'backlash'),
+    ({'sim_parameters': ['gearz=3']}, 'sim_parameters', 'unknown parameter'),
+    ({'sim_parameters': ['mesh_frequency=3000']}, 'sim_parameters', 'sweep grid'),
+    ({'output_dir': '/nonexistent/dir'}, 'output_dir', 'not a directory'),
+])
+def test_bad_sweep_parameters_are_refused_by_name(params, name, words, tmp_path):
+    from gear_rig_sim.sweep_node import make_config, PARAMETERS
+    values = {k: v[0] for k, v in PARAMETERS.items()}
+    values.update({"output_dir": str(tmp_path), **params})
+    with pytest.raises(ParameterError) as err:
+        make_config(values.__getitem__)
+    assert err.value.name == name and words in str(err.value), str(err.value)
+
+
+def test_points_parameter_gives_a_log_grid(tmp_path):
+    from gear_rig_sim.sweep_node import make_config, PARAMETERS
+    values = {k: v[0] for k, v in PARAMETERS.items()}
+    values.update(output_dir=str(tmp_path), f_start=1000.0, f_stop=4000.0, points=5)
+    cfg = make_config(values.__getitem__)
+    grid = [f for d, f in cfg.plan(50) if d == 'up']
+    assert len(grid) == 5
+    np.testing.assert_allclose(grid, [1000, 1414.2135, 2000, 2828.427, 4000], rtol=1e-6)
+
+
+# ---------------------------------------------------------------------------- in process
+def test_sweep_equals_run_sweep_and_topics_csv_and_summary_agree(rig, tmp_path, nc_reference):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray, String
+
+    from gear_rig_sim import sweep_node as S
+    h = rig()
+    odte = h.record('/sweep/odte', JointState)
+    points = h.record('/sweep/point', Float64MultiArray)
+    diags = h.record('/diagnostics', DiagnosticArray)
+    node = run_in_process(h, tmp_path)
+    assert node.outcome == 'done', node.error
+    assert node.exit_code == 0
+    # bit for bit the offline sweep: every column of every point
+    assert node.rows == nc_reference
+    write_csv(nc_reference, tmp_path / 'offline.csv')
+    assert (tmp_path / 'sweep.csv').read_bytes() == (tmp_path / 'offline.csv').read_bytes()
+    n = len(nc_reference)
+    assert h.spin(lambda: len(odte) == n and len(points) == n)
+    for msg, arr, row in zip(odte, points, nc_reference):
+        assert list(msg.name) == [f'odte_{row["direction"]}']
+        assert msg.position[0] == row['odte_m'] and msg.velocity[0] == row['mesh_frequency_hz']
+        assert arr.layout.dim[0].size == S.POINT_SIZE
+        assert arr.data[S.P_DIRECTION] == (1.0 if row['direction'] == 'up' else -1.0)
+        for i, col in enumerate(S.POINT_FIELDS[1:], start=1):
+            assert arr.data[i] == float(row[col]), col
+    # stamped with the sim time at the end of each average window (25000 steps a point)
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in odte]
+    assert stamps == [250_000_000 * (i + 1) for i in range(n)]
+    # the summary: late joiners get it (transient local), it equals the file and summarize()
+    late = []
+    h.client.create_subscription(String, '/sweep/summary', late.append, QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    assert h.spin(lambda: late)
+    summary = json.loads(late[0].data)
+    assert summary == json.loads((tmp_path / 'sweep.json').read_text())
+    expected = summarize(nc_reference)
+    for key in ('jumps', 'peaks', 'multivalued_band_hz', 'faults', 'points'):
+        assert summary[key] == expected[key], key
+    assert summary['outcome'] == 'done' and summary['rows'] == n
+    assert summary['inputs']['model_values'] == dict(GearPair.from_values({}).values,
+                                                     mesh_frequency=2000.0)
+    assert summary['timing']['sim_steps'] == n * 25000
+    # progress reached 100 % on /diagnostics
+    assert h.spin(lambda: any(s.name == '/sweep_node: sweep' and
+                              dict((kv.key, kv.value) for kv in s.values).get(
+                                  'progress_percent') == '100.00'
+                              for d in diags for s in d.status))
+    # and the sim is left as the sweep found it
+    assert h.sim.get_parameter('steps_per_tick').value == 1000
+    assert h.sim.get_parameter('step_ticks').value == 1
+    assert h.sim.get_parameter('real_time_factor').value == 1.0
+    assert h.sim.get_parameter('paused').value is True
+
+
+def test_nc_resonance_jumps_up_on_the_up_sweep_only(nc_reference):
+    """What the model gives across the NC resonance (checked in the in-process sweep above,
+    which equals this reference bit for bit): the up branch jumps up between 2208 and 2252 Hz,
+    the down branch stays on the upper branch to 2000 Hz, so the curve is multi-valued there."""
+    s = summarize(nc_reference)
+    up, down = s['jumps']['up'], s['jumps']['down']
+    assert len(up) == 1 and up[0]['kind'] == 'up'
+    assert up[0]['from_hz'] == pytest.approx(2208.16, abs=0.01)
+    assert up[0]['to_hz'] == pytest.approx(2252.32, abs=0.01)
+    assert up[0]['ratio'] > 2.0
+    assert down == []
+    assert s['multivalued_band_hz'] == pytest.approx([2000.0, 2208.16], abs=0.01)
+    assert s['peaks']['down']['mesh_frequency_hz'] == 2000.0
+
+
+def test_windows_that_do_not_divide_and_clutch_counters_stay_exact(rig, tmp_path):
+    """settle 7000 = 2 x 3000 + 1000: three ~/step calls a point, still bit for bit. CB with a
+    strong driver excitation and a small torque (values at which the clutches do slip) checks
+    the clutch and theta columns; set through the sweep's own parameters and sim_parameters."""
+    values = {'clutch_config': 'CB', 'excitation': 'driver', 'excitation_amplitude': 1e-3,
+              'input_torque': 20.0}
+    grid = dict(f_start=2000.0, f_stop=2700.0, ratio=1.1, settle_steps=7000, average_steps=3000)
+    h = rig()
+    node = run_in_process(h, tmp_path, clutch_config='CB', excitation='driver',
+                          excitation_amplitude=1e-3, sim_parameters=['input_torque=20'], **grid)
+    assert node.outcome == 'done', node.error
+    ref = run_sweep(spec(values, **grid))
+    assert node.rows == ref
+    assert any(r['clutch_in_disengage_events'] > 0 for r in ref)    # the counters are live
+    assert any(r['clutch_out_disengage_events'] > 0 for r in ref)
+    assert node.summary['inputs']['sim_parameters'] == values
+
+
+def test_numerical_fault_is_a_fault_row_and_a_failed_sweep(rig, tmp_path):
+    h = rig()
+    node = run_in_process(h, tmp_path, sim_parameters=['fault_dte_limit=1e-9'])
+    assert node.outcome == 'failed' and node.exit_code == 1
+    assert 'point 1/48' in node.error and 'fault' in node.error
+    rows = read_csv(tmp_path / 'sweep.csv')
+    ref = run_sweep(spec({'fault_dte_limit': 1e-9}))
+    assert len(rows) == len(ref) == 1
+    assert rows[0]['status'].startswith('fault: ') and ref[0]['status'].startswith('fault: ')
+    assert all(math.isnan(rows[0][c]) for c in CSV_COLUMNS[4:-1])
+
+
+def test_rejected_sim_parameter_stops_before_the_first_point_with_the_sims_reason(
+        rig, tmp_path):
+    h = rig()
+    node = run_in_process(h, tmp_path, sim_parameters=['dt=0.001'])
+    assert node.outcome == 'failed' and node.exit_code == 1
+    # the reason is the sim's own (its stability check), and names the parameter
+    assert 'before the first point' in node.error and 'dt: 0.001 s is unstable' in node.error
+    assert read_csv(tmp_path / 'sweep.csv') == []
+    assert json.loads((tmp_path / 'sweep.json').read_text())['outcome'] == 'failed'
+    assert h.sim.get_parameter('dt').value == 1e-5       # an atomic set changed nothing
+
+
+def test_sim_refusing_a_speed_mid_sweep_keeps_the_completed_rows(rig, tmp_path, nc_reference):
+    from rcl_interfaces.msg import SetParametersResult
+    h = rig()
+
+    def over_speed(params):       # a rig with a stricter speed limit than the model's
+        for p in params:
+            if p.name == 'mesh_frequency' and p.value > 2100.0:
+                return SetParametersResult(successful=False, reason='test rig: over speed')
+        return SetParametersResult(successful=True)
+    h.sim.add_on_set_parameters_callback(over_speed)
+    node = run_in_process(h, tmp_path)
+    assert node.outcome == 'failed'
+    assert node.error.startswith('point 4/48 (up 2122.4 Hz): ')
+    assert 'test rig: over speed' in node.error
+    assert read_csv(tmp_path / 'sweep.csv') == nc_reference[:3] == node.rows
+
+
+def test_stop_and_start_services(rig, tmp_path, nc_reference):
+    from std_srvs.srv import Trigger
+    from gear_rig_sim.sweep_node import SweepNode
+    h = rig()
+    node = h.add(SweepNode(context=h.context, parameter_overrides=sweep_params(tmp_path)))
+    assert h.spin(lambda: len(node.rows) >= 3)
+    stop = h.call('/sweep_node/stop')
+    assert stop.success, stop.message
+    assert h.spin(lambda: node.state == 'stopped')
+    assert node.exit_code == 3
+    done = len(node.rows)
+    assert 3 <= done < len(nc_reference)
+    assert read_csv(tmp_path / 'sweep.csv') == nc_reference[:done]
+    assert not h.call('/sweep_node/stop').success          # nothing to stop now
+    # a parameter change between sweeps, then ~/start: a fresh sweep from a reset
+    assert node.set_parameters([__import__('rclpy').parameter.Parameter(
+        'direction', value='up')])[0].successful
+    start = h.call('/sweep_node/start', Trigger)
+    assert start.success, start.message
+    assert h.spin(lambda: node.state == 'done', TIMEOUT)
+    assert node.rows == [r for r in nc_reference if r['direction'] == 'up']
+
+
+def test_a_lost_batch_fails_the_point_loudly(rig, tmp_path, nc_reference):
+    from gear_rig_sim.sweep_node import SweepNode
+    h = rig()
+    node = SweepNode(context=h.context, parameter_overrides=sweep_params(tmp_path))
+    seen = [0]
+    real = node._on_batch
+
+    def lossy(data):
+        seen[0] += 1
+        if seen[0] != 23:                 # drop one batch of point 5 (5 ticks a point)
+            real(data)
+    node._on_batch = lossy                # the subscription is made when the sweep starts
+    h.add(node)
+    assert h.spin(lambda: node.state not in ('idle', 'running'))
+    assert node.outcome == 'failed'
+    assert node.error.startswith('point 5/48') and 'lost dte_batch' in node.error, node.error
+    assert read_csv(tmp_path / 'sweep.csv') == nc_reference[:4]
+
+
+def test_another_client_changing_the_sim_mid_sweep_is_caught(rig, tmp_path):
+    from rclpy.parameter import Parameter
+    from gear_rig_sim.sweep_node import SweepNode
+    h = rig()
+    node = h.add(SweepNode(context=h.context, parameter_overrides=sweep_params(tmp_path)))
+    assert h.spin(lambda: len(node.rows) >= 2)
+    h.sim.set_parameters([Parameter('input_torque', value=120.0)])
+    assert h.spin(lambda: node.state not in ('idle', 'running'))
+    assert node.outcome == 'failed' and 'another client changed the sim' in node.error
+
+
+def test_a_vanished_sim_and_a_point_timeout_name_the_point(rig, tmp_path):
+    from gear_rig_sim.sweep_node import SweepNode
+    h = rig()
+    node = h.add(SweepNode(context=h.context, parameter_overrides=sweep_params(tmp_path)))
+    assert h.spin(lambda: len(node.rows) >= 2)
+    h.remove(h.sim)
+    assert h.spin(lambda: node.state not in ('idle', 'running'))
+    assert node.outcome == 'failed'
+    assert node.error.startswith('point ') and 'vanished' in node.error, node.error
+    assert len(read_csv(tmp_path / 'sweep.csv')) == len(node.rows) >= 2
+
+    h2 = rig()
+    slow = h2.add(SweepNode(context=h2.context, parameter_overrides=sweep_params(
+        tmp_path, settle_steps=400_000, point_timeout=0.02, output_name='slow')))
+    assert h2.spin(lambda: slow.state not in ('idle', 'running'))
+    assert slow.outcome == 'failed'
+    assert slow.error.startswith('point 1/48') and 'point_timeout of 0.02 s' in slow.error
+
+
+# ---------------------------------------------------------------------------- processes
+def installed_executable(exe):
+    from ament_index_python.packages import get_package_prefix
+    path = Path(get_package_prefix('gear_rig_sim')) / 'lib' / 'gear_rig_sim' / exe
+    assert path.is_file(), f'{path} missing: run `make build`'
+    return path
+
+
+def ros_args(params: dict, remaps=()) -> list:
+    out = ['--ros-args']
+    for r in remaps:
+        out += ['-r', r]
+    for k, v in params.items():
+        if isinstance(v, list):
+            v = '[' + ','.join(f"'{x}'" for x in v) + ']'
+        elif isinstance(v, bool):
+            v = str(v).lower()
+        out += ['-p', f'{k}:={v}']
+    return out
+
+
+class Processes:
+    def __init__(self, env, tmp_path):
+        self.env, self.tmp, self.procs = env, tmp_path, []
+
+    def start(self, exe, params, name, remaps=()):
+        log = open(self.tmp / f'{name}.log', 'w')
+        p = subprocess.Popen([str(installed_executable(exe))] + ros_args(params, remaps),
+                             env=self.env,
+                             stdout=log, stderr=subprocess.STDOUT)
+        p.log_path = self.tmp / f'{name}.log'
+        self.procs.append((p, log))
+        return p
+
+    def close(self):
+        for p, log in self.procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+                try:
+                    p.wait(5)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+            log.close()
+
+
+@pytest.fixture
+def procs(ros_env, tmp_path):
+    p = Processes(ros_env, tmp_path)
+    yield p
+    p.close()
+
+
+def test_bad_parameters_exit_2_naming_the_parameter(procs):
+    p = procs.start('sweep_node', {'f_start': 5000.0, 'f_stop': 1000.0}, 'bad')
+    assert p.wait(TIMEOUT) == 2
+    assert 'f_start' in p.log_path.read_text()
+
+
+def test_three_processes_sim_sweep_and_client(rclpy_context, procs, tmp_path):
+    """The installed executables, as `ros2 run` starts them, and this test as the third
+    process: the sweep (in namespace /rig, finding the sim by name) completes and its CSV is
+    the offline sweep's, byte for byte."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+    grid = dict(f_start=2000.0, f_stop=2600.0, ratio=1.03, direction='updown',
+                settle_steps=20000, average_steps=5000)
+    client = rclpy.create_node('sweep_watcher', context=rclpy_context)
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(client)
+    summaries, odte = [], []
+    client.create_subscription(String, '/rig/sweep/summary', summaries.append, QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    client.create_subscription(JointState, '/rig/sweep/odte', odte.append, QoSProfile(
+        depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    try:
+        procs.start('sim_node', {'paused': True, 'clutch_config': 'CB'}, 'sim')
+        sweep = procs.start('sweep_node', {
+            **grid, 'sim_node': '/sim_node', 'excitation': 'driver',
+            'sim_parameters': ['excitation_amplitude=4e-05'], 'output_dir': str(tmp_path),
+            'output_name': 'ros', 'autostart': False}, 'sweep', remaps=['__ns:=/rig'])
+        # start it through its service once this process hears its result topics
+        from std_srvs.srv import Trigger
+        start = client.create_client(Trigger, '/rig/sweep_node/start')
+        assert spin_until(ex, lambda: start.service_is_ready() and all(
+            s.get_publisher_count() > 0 for s in client.subscriptions), TIMEOUT), \
+            sweep.log_path.read_text()
+        fut = start.call_async(Trigger.Request())
+        assert spin_until(ex, fut.done, TIMEOUT) and fut.result().success, fut.result()
+        assert spin_until(ex, lambda: sweep.poll() is not None, 60), 'sweep never ended'
+        log = sweep.log_path.read_text()
+        assert sweep.returncode == 0, log
+        ref = run_sweep(SweepSpec(values={'clutch_config': 'CB', 'excitation': 'driver',
+                                          'excitation_amplitude': 4e-5}, **grid))
+        write_csv(ref, tmp_path / 'offline.csv')
+        assert (tmp_path / 'ros.csv').read_bytes() == (tmp_path / 'offline.csv').read_bytes()
+        assert spin_until(ex, lambda: summaries and len(odte) == len(ref), TIMEOUT), \
+            f'{len(summaries)} summaries, {len(odte)} of {len(ref)} odte messages'
+        assert json.loads(summaries[-1].data) == json.loads((tmp_path / 'ros.json').read_text())
+        assert [m.position[0] for m in odte] == [r['odte_m'] for r in ref]
+        assert 'point 1/' in log and '(100.0 %)' in log
+    finally:
+        ex.shutdown()
+        client.destroy_node()
+
+
+def test_sigint_keeps_the_completed_points(procs, tmp_path):
+    grid = dict(f_start=2000.0, f_stop=3200.0, ratio=1.001, direction='up', settle_steps=20000,
+                average_steps=5000)
+    procs.start('sim_node', {'paused': True}, 'sim')
+    sweep = procs.start('sweep_node', {**grid, 'output_dir': str(tmp_path)}, 'sweep')
+    csv_path = tmp_path / 'sweep.csv'
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and sweep.poll() is None:
+        if csv_path.exists() and len(csv_path.read_text().splitlines()) >= 4:
+            break
+        time.sleep(0.05)
+    assert sweep.poll() is None, sweep.log_path.read_text()
+    sweep.send_signal(signal.SIGINT)
+    assert sweep.wait(TIMEOUT) == 130, sweep.log_path.read_text()
+    rows = read_csv(csv_path)
+    assert len(rows) >= 3
+    f_last = frequency_grid(2000.0, 3200.0, 1.001)[len(rows) - 1]
+    ref = run_sweep(SweepSpec(values={}, **{**grid, 'f_stop': float(f_last)}))
+    assert rows == [{**r} for r in read_back(ref, tmp_path)]
+    summary = json.loads((tmp_path / 'sweep.json').read_text())
+    assert summary['outcome'] == 'interrupted' and summary['rows'] == len(rows)
+
+
+def read_back(rows, tmp_path):
+    write_csv(rows, tmp_path / 'ref.csv')
+    return read_csv(tmp_path / 'ref.csv')
