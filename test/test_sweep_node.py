@@ -502,3 +502,30 @@ def test_sigint_keeps_the_completed_points(procs, tmp_path):
 def read_back(rows, tmp_path):
     write_csv(rows, tmp_path / 'ref.csv')
     return read_csv(tmp_path / 'ref.csv')
+
+
+PRESETS = {'nc': ('NC', 'none'), 'nc_driver': ('NC', 'driver'), 'nc_load': ('NC', 'load'),
+           'cb_driver': ('CB', 'driver'), 'cb_load': ('CB', 'load'),
+           'ci_driver': ('CI', 'driver'), 'ci_load': ('CI', 'load'),
+           'co_driver': ('CO', 'driver'), 'co_load': ('CO', 'load'), 'quick': ('NC', 'none')}
+
+
+def test_presets_load_as_params_files_and_say_what_they_name(rclpy_context, tmp_path):
+    from gear_rig_sim.sweep_node import SweepNode
+    config = Path(__file__).resolve().parents[1] / 'config'
+    found = {p.stem.removeprefix('sweep_') for p in config.glob('sweep_*.yaml')}
+    assert found == set(PRESETS)
+    for name, (cfg, exc) in PRESETS.items():
+        node = SweepNode(context=rclpy_context, cli_args=[
+            '--ros-args', '--params-file', str(config / f'sweep_{name}.yaml'),
+            '-p', 'autostart:=false'])
+        try:
+            c = node.read_config()
+            assert c.sim_values['clutch_config'] == cfg and c.sim_values['excitation'] == exc
+            assert c.output_name == f'sweep_{name}'
+            if name != 'quick':
+                assert (c.f_start, c.f_stop, c.ratio, c.direction, c.settle_steps,
+                        c.average_steps) == (1000.0, 5000.0, 1.01, 'updown', 100_000, 10_000)
+                assert len(c.plan(50)) == 324
+        finally:
+            node.destroy_node()
