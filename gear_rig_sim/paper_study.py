@@ -27,7 +27,7 @@ import math
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -470,6 +470,16 @@ def median_log_change(rows_a, rows_b) -> float:
     return float(np.median(vals)) if vals else float('nan')
 
 
+def max_log_change(rows_a, rows_b) -> float:
+    """Largest |ln(ODTE_a / ODTE_b)| over both branches' common points."""
+    vals = [0.0]
+    for d in ('up', 'down'):
+        _, a, b = paired(rows_a, rows_b, d)
+        good = (a > 0) & (b > 0)
+        vals += list(np.abs(np.log(a[good] / b[good])))
+    return float(max(vals))
+
+
 def steps_between(f1, f2, ratio) -> int:
     return int(round(abs(math.log(f1 / f2)) / math.log(ratio)))
 
@@ -722,7 +732,8 @@ def c_nc_disp(ctx):
             continue
         m = ctx.m(n)
         r1 = ctx.study.values(ctx.name(n))['gear1_base_radius']
-        parts.append(f'{exc} excitation: θ1 − θ1,static goes from {rad(m["gear1_first_rad"])} at '
+        parts.append(f'{exc} excitation: θ1 − θ1,static goes from '
+                     f'{rad(m["gear1_first_rad"])} at '
                      f'the first point to {rad(m["gear1_final_rad"])} at the last '
                      f'({r1 * abs(m["gear1_final_rad"]) * 1e3:.3g} mm at the base circle); '
                      f'|θ1| rises between {100 * m["gear1_growth_fraction"]:.0f} % of the points')
@@ -828,7 +839,8 @@ def _cmp(ctx, a, b):
     k, n = count_lower(ctx.rows(a), ctx.rows(b))
     hr = _higher_runs(ctx, a, b)
     s = (f'{a} below {b} at {frac(k, n)} of the points; on the up sweep {a} is not lower over '
-         f'{", ".join(band_s(r) for r in hr[:5]) or "nowhere"}{" …" if len(hr) > 5 else ""}; peak '
+         f'{", ".join(band_s(r) for r in hr[:5]) or "nowhere"}'
+         f'{" …" if len(hr) > 5 else ""}; peak '
          f'{um(ctx.m(a)["peak_odte_m"])} against {um(ctx.m(b)["peak_odte_m"])}')
     return k, n, s
 
@@ -947,7 +959,8 @@ def c_nc_inertia_dominant(ctx):
         dr = max(d) / min(d) if d and min(d) > 0 else float('inf')
         nums[cfg] = {'median_log_change': max(med_d, med_l), 'band_centre_spread': spread,
                      'displacement_range': dr}
-        out.append(f'{cfg}: ODTE changes by a median factor up to ×{math.exp(max(med_d, med_l)):.2f}'
+        out.append(f'{cfg}: ODTE changes by a median factor up to '
+                   f'×{math.exp(max(med_d, med_l)):.2f}'
                    f', the band centre spreads by {100 * spread:.0f} %, max displacement ranges '
                    f'×{dr:.2f} over the inertias')
     nc, cb = nums['NC'], nums['CB']
@@ -1053,22 +1066,32 @@ def _backlash_series(ctx, cfg, key):
 def c_nc_backlash(ctx):
     sp = _backlash_series(ctx, 'NC', lambda m: m['peak_odte_m'])
     sm = _backlash_series(ctx, 'NC', lambda m: m['branches']['down']['log_mean_odte_m'])
-    dec_p, dec_m = _monotone([v for _, v in sp], True), _monotone([v for _, v in sm], True)
-    inc_p = all(b >= a for (_, a), (_, b) in zip(sp, sp[1:]))
+    tol = 0.02
+
+    def trend(series):
+        v = [x for _, x in series]
+        falls = v[-1] < v[0] * (1 - tol)
+        never_rises = all(b <= a * (1 + tol) for a, b in zip(v, v[1:]))
+        return falls and never_rises, v[-1] >= v[0] * (1 - tol)
+    (dec_p, up_p), (dec_m, up_m) = trend(sp), trend(sm)
     k, n = count_lower(ctx.rows(backlash_case('NC', B_NOM_UM)),
                        ctx.rows(backlash_case('NC', HALF_BACKLASH_UM[0])))
     same = [b for b in HALF_BACKLASH_UM[1:] if b != B_NOM_UM and ctx.has(backlash_case('NC', b))
-            and median_log_change(ctx.rows(backlash_case('NC', b)),
-                                  ctx.rows(backlash_case('NC', B_NOM_UM))) < 1e-6]
-    ev = ('Peak ODTE by half backlash b: ' + ', '.join(f'{_fmt_num(b)} µm {um(v)}' for b, v in sp) +
+            and max_log_change(ctx.rows(backlash_case('NC', b)),
+                               ctx.rows(backlash_case('NC', B_NOM_UM))) < 1e-6]
+    ev = ('Peak ODTE by half backlash b: ' +
+          ', '.join(f'{_fmt_num(b)} µm {um(v)}' for b, v in sp) +
           '; down-sweep geometric-mean ODTE: ' +
           ', '.join(f'{_fmt_num(b)} µm {um(v)}' for b, v in sm) +
-          f'. ODTE at b = {_fmt_num(B_NOM_UM)} µm is below b = {_fmt_num(HALF_BACKLASH_UM[0])} µm at '
+          f'. ODTE at b = {_fmt_num(B_NOM_UM)} µm is below b = '
+          f'{_fmt_num(HALF_BACKLASH_UM[0])} µm at '
           f'{frac(k, n)} of the points.' +
           (f' b = {", ".join(_fmt_num(b) for b in same)} µm give the nominal curve to within 1e-6 '
-           f'(median |ln ratio|): with no back-side contact the gap size is only an offset of the '
-           f'DTE.' if same else ''))
-    v = HOLDS if dec_p and dec_m else NOT if inc_p and not dec_m else PARTLY
+           f'at every point: with no back-side contact the gap size is only an offset of the '
+           f'DTE.' if same else '') +
+          ' Holds when both measures fall by more than 2 % from the smallest to the largest b '
+          'without rising by more than 2 % between neighbours; does not hold when neither falls.')
+    v = HOLDS if dec_p and dec_m else NOT if up_p and up_m else PARTLY
     return v, ev, {'peak': sp, 'mean_down': sm, 'nominal_lower_than_smallest': [k, n]}
 
 
@@ -1083,7 +1106,8 @@ def c_nc_b5(ctx):
     ev = (f'b = {_fmt_num(HALF_BACKLASH_UM[0])} µm: back-side contact at {m["backside_points"]}/'
           f'{m["ok_points"]} points, up to {100 * bs:.1f} % of a window (nominal b: '
           f'{m0["backside_points"]} points); back-side runs up '
-          f'{", ".join(band_s(r) for r in m["branches"]["up"]["backside_runs_hz"]) or "none"}, down '
+          f'{", ".join(band_s(r) for r in m["branches"]["up"]["backside_runs_hz"]) or "none"}'
+          f', down '
           f'{", ".join(band_s(r) for r in m["branches"]["down"]["backside_runs_hz"]) or "none"}. '
           f'Hardening loops (up branch higher): '
           f'{", ".join(band_s([i["lo_hz"], i["hi_hz"]]) for i in hard) or "none"}; '
@@ -1129,7 +1153,8 @@ def c_cb_no_backside(ctx):
           f'{", ".join(band_s(r) for r in runs) or "nowhere"} (NC: {nc["backside_points"]} points, '
           f'up to {100 * nc["backside_max_fraction"]:.1f} %).')
     return (HOLDS if m['backside_points'] == 0 else NOT), ev, \
-        {'backside_points': m['backside_points'], 'backside_max_fraction': m['backside_max_fraction']}
+        {'backside_points': m['backside_points'],
+         'backside_max_fraction': m['backside_max_fraction']}
 
 
 def _kc_line(ctx, n, mult):
@@ -1259,7 +1284,8 @@ def c_mitigate(ctx):
             s[cfg] = _family_change(ctx, names, f'{cfg}{nom}')
         res.append(s['CB'][0] < s['NC'][0])
         nums[fam] = s
-        parts.append(f'{fam}: NC median ×{math.exp(s["NC"][0]):.3f} (peak {100 * s["NC"][1]:.1f} %)'
+        parts.append(f'{fam}: NC median ×{math.exp(s["NC"][0]):.3f} '
+                     f'(peak {100 * s["NC"][1]:.1f} %)'
                      f', CB ×{math.exp(s["CB"][0]):.3f} (peak {100 * s["CB"][1]:.1f} %)')
     ev = ('Largest change of ODTE against the nominal case within each family (median over '
           'points of |ln ratio|, as a factor; peak change in brackets) — ' + '; '.join(parts) +
@@ -1274,7 +1300,8 @@ def c_cb_best(ctx):
             k, n = count_lower(ctx.rows(f'CB_{e}'), ctx.rows(f'{c}_{e}'))
             fr.append(k / n)
             nums[f'{c}_{e}'] = [k, n]
-            parts.append(f'CB_{e} < {c}_{e} at {frac(k, n)} (peaks {um(ctx.m(f"CB_{e}")["peak_odte_m"])}'
+            parts.append(f'CB_{e} < {c}_{e} at {frac(k, n)} '
+                         f'(peaks {um(ctx.m(f"CB_{e}")["peak_odte_m"])}'
                          f' vs {um(ctx.m(f"{c}_{e}")["peak_odte_m"])})')
     return _lower_verdict(fr), '; '.join(parts) + '.', nums
 
@@ -1296,8 +1323,9 @@ CLAIMS = [
           c_multiple, 'NC multiple resonances'),
     Claim('C4', 'Fig 3', 'NC without excitation shows a kink (onset of contact loss).',
           ('NC_none',), c_kink, 'NC kink at contact loss'),
-    Claim('C5', 'Fig 3 / sec 3', 'Primary resonance at fm ≈ fn ≈ 2700 Hz; the calculated natural '
-          'frequency is around 2700 Hz.', ('NC_none',), c_primary, 'primary resonance ≈ 2700 Hz'),
+    Claim('C5', 'Fig 3 / sec 3', 'Primary resonance at fm ≈ fn ≈ 2700 Hz; the calculated '
+          'natural frequency is around 2700 Hz.', ('NC_none',), c_primary,
+          'primary resonance ≈ 2700 Hz'),
     Claim('C6', 'Fig 4', 'NC with driver excitation: magnitude and overlap frequency range almost '
           'the same as without excitation.', ('NC_none', 'NC_driver'), c_nc_exc_same,
           'NC driver ≈ NC none'),
@@ -1322,7 +1350,8 @@ CLAIMS = [
     Claim('C13', 'Fig 6', 'CB: the overlap range is narrower with excitation than without.',
           ('CB_none', 'CB_driver'), c_cb_narrower, 'CB band narrower with excitation'),
     Claim('C14', 'Fig 7', 'With driver excitation the ODTE is lower with CB than with NC over the '
-          'entire frequency range.', ('NC_driver', 'CB_driver'), c_cb_lower, 'CB ODTE < NC everywhere'),
+          'entire frequency range.', ('NC_driver', 'CB_driver'), c_cb_lower,
+          'CB ODTE < NC everywhere'),
     Claim('C15', 'Fig 8', 'A clutch at only one shaft (CI or CO) reduces the ODTE.',
           ('NC_driver', 'NC_load', 'CI_driver', 'CI_load', 'CO_driver', 'CO_load'), c_cico_lower,
           'CI/CO reduce ODTE'),
@@ -1334,7 +1363,8 @@ CLAIMS = [
           ('CI_driver',), c_not_assessed(
               'The mesh ties the two gears to within DTE/r (µm against mrad of clutch wind-up), '
               'so neither ODTE nor the two mean gear angles in the CSV separate "the gear near the '
-              'clutch" from the other; no measure was defined for it.'), 'clutch dominates near gear'),
+              'clutch" from the other; no measure was defined for it.'),
+          'clutch dominates near gear'),
     Claim('C18', 'Fig 9', 'NC: as the load inertia increases, the overlap band shifts to lower '
           'frequencies.', ('NC_driver',) + tuple(_j('NC', 'driver')), c_nc_inertia_shift,
           'NC band falls with load inertia'),
@@ -1348,8 +1378,8 @@ CLAIMS = [
     Claim('C21', 'Fig 10', 'CB: no unsteady behaviour over the overlap range, and the range does '
           'not shift much with the load inertia.', tuple(_j('CB', 'driver') + _j('CB', 'load')),
           c_cb_inertia_steady, 'CB steady, band fixed vs inertia'),
-    Claim('C22', 'Fig 10', 'CB: at a load inertia ratio of ten the ODTE increases dominantly at the '
-          '2nd superharmonic frequency.', ('CB_driver', inertia_case('CB', 'driver', 10.0)),
+    Claim('C22', 'Fig 10', 'CB: at a load inertia ratio of ten the ODTE increases dominantly at '
+          'the 2nd superharmonic frequency.', ('CB_driver', inertia_case('CB', 'driver', 10.0)),
           c_cb_j10_superharmonic, 'CB 10x inertia: superharmonic rise'),
     Claim('C23', 'Fig 10', 'CB: the gear displacement increases considerably in specific '
           'frequency ranges, especially at a high load ratio.',
@@ -1377,7 +1407,8 @@ CLAIMS = [
           ('CI_driver', 'CO_driver', kc_case('CI', KC_CI_CO), kc_case('CO', KC_CI_CO),
            kc_case('CB', KC_CI_CO)), c_kc_cico, 'Kc trends same in CI, CO'),
     Claim('C31', 'Fig 13', 'CB: no dominant difference among clutch damping ratios; the DTE '
-          'depends little on the clutch damping.', ('CB_driver',) + tuple(zc_case(z) for z in ZETA_C),
+          'depends little on the clutch damping.',
+          ('CB_driver',) + tuple(zc_case(z) for z in ZETA_C),
           c_zc, 'clutch damping: little effect'),
     Claim('C32', 'Sec 4', 'With a one-way clutch the gear system shows the typical nonlinear '
           'behaviour (softening, jumps) of the system without.', ('CB_driver', 'CI_driver',
@@ -1665,7 +1696,8 @@ def make_figures(study: Study, figs: list[str]) -> dict[str, str]:
                 labs = []
                 for b, n in zip(HALF_BACKLASH_UM, names):
                     bs = study.results.get(n, {}).get('metrics') or {}
-                    labs.append(f'b = {_fmt_num(b)} µm (back-side pts {bs.get("backside_points", "-")})')
+                    labs.append(f'b = {_fmt_num(b)} µm '
+                                f'(back-side pts {bs.get("backside_points", "-")})')
                 _odte_panel(a, study, names, labs, f'({"ab"[cfg == "CB"]}) {cfg}, driver '
                             'excitation; b = half backlash')
             save(fig, key, title)
@@ -1686,7 +1718,8 @@ def make_figures(study: Study, figs: list[str]) -> dict[str, str]:
             ax[1].legend(fontsize=7)
             _odte_panel(ax[2], study, ['CI_driver', kc_case('CI', KC_CI_CO), 'CO_driver',
                                        kc_case('CO', KC_CI_CO)],
-                        ['CI 1x', f'CI {_fmt_num(KC_CI_CO)}x', 'CO 1x', f'CO {_fmt_num(KC_CI_CO)}x'],
+                        ['CI 1x', f'CI {_fmt_num(KC_CI_CO)}x', 'CO 1x',
+                         f'CO {_fmt_num(KC_CI_CO)}x'],
                         '(c) CI and CO, driver excitation')
             save(fig, key, title)
         elif key == 'fig13':
@@ -1703,7 +1736,8 @@ def make_figures(study: Study, figs: list[str]) -> dict[str, str]:
                     alt = rd.subs.get(base)
                     _odte_panel(a, study, [base] + ([alt] if alt else []),
                                 [f'{base} (default)'] + ([rd.title] if alt else []),
-                                f'{base}: {rd.title}' if alt else f'{base}: not run for this reading')
+                                f'{base}: {rd.title}' if alt
+                                else f'{base}: not run for this reading')
             save(fig, key, title)
     return out
 
@@ -1743,7 +1777,8 @@ def render_markdown(study: Study, claims: list[dict], info: dict) -> str:
                  f'({t["cases_run"]} cases on {t["jobs"]} processes, {t["cpu_count"]} cores; load '
                  f'average {t["loadavg_before"]:.2f} before the run), {t["total_wall_s"]:.1f} s in '
                  'all up to writing this page.')
-    L.append(f'* Files: one CSV per case, one PNG per figure and `results.json` in `{info["out"]}`.')
+    L.append('* Files: one CSV per case, one PNG per figure and `results.json` in '
+             f'`{info["out"]}`.')
     L.append('')
     counts = {}
     for c in claims:
@@ -1790,22 +1825,23 @@ def render_markdown(study: Study, claims: list[dict], info: dict) -> str:
              f'ln ODTE) is quoted beside it.')
     L.append(f'* **"Over the entire range" / "lower"**: the fraction of grid points, both sweep '
              f'directions, where one case\'s ODTE is below the other\'s at the same frequency and '
-             f'direction; holds at ≥ {100 * ENTIRE_RANGE:.0f} %, does not hold below 50 % in every '
-             f'comparison, partly otherwise.')
+             f'direction; holds at ≥ {100 * ENTIRE_RANGE:.0f} %, does not hold below 50 % in '
+             f'every comparison, partly otherwise.')
     L.append(f'* **"Almost the same"**: peak ODTE within {100 * SAME_PEAK:.0f} % and overlap-band '
              f'edges within {SAME_EDGES} grid steps. **"Barely / little / not much"**: peak within '
              f'{100 * BARELY_PEAK:.0f} % and edges within {BARELY_EDGES} grid steps (band centres '
              f'within 5 % for the load inertia).')
     L.append('* **Gear displacement**: the window mean of θ1 (`gear1_displacement_rad`) minus its '
-             'static-equilibrium value (0 without an input clutch, −Ti/Kc = −0.01 rad with one). '
-             '*Increasing with time*: |θ1 − θ1,static| rises between at least 60 % of consecutive '
-             'points and ends at least twice where it started. Forward = positive, the nominal '
-             'rotation.')
+             'static-equilibrium value (0 without an input clutch, −Ti/Kc = −0.01 rad with '
+             'one). *Increasing with time*: |θ1 − θ1,static| rises between at least 60 % of '
+             'consecutive points and ends at least twice where it started. Forward = positive, '
+             'the nominal rotation.')
     L.append('* **Back-side (double-side) contact**: `backside_contact_fraction` > 0 (DTE < −b). '
              '**Clutch disengagement**: `clutch_*_disengaged_fraction` > 0; counts are points, '
              'events are engaged-to-disengaged transitions summed over the windows.')
     L.append(f'* **Backlash**: the paper\'s Fig. 11 labels b, the half backlash. The rig\'s '
-             f'`backlash` parameter is the total 2b, so b = {", ".join(_fmt_num(b) for b in HALF_BACKLASH_UM)} µm '
+             f'`backlash` parameter is the total 2b, so b = '
+             f'{", ".join(_fmt_num(b) for b in HALF_BACKLASH_UM)} µm '
              f'are `backlash` = {", ".join(f"{2 * b:g}e-6" for b in HALF_BACKLASH_UM)} m '
              f'(b = {_fmt_num(B_NOM_UM)} µm is Table 1).')
     L.append('')
@@ -1815,8 +1851,8 @@ def render_markdown(study: Study, claims: list[dict], info: dict) -> str:
              + ', '.join(f'{_fmt_num(m)}x' for m in KC_MULTIPLES) + ' of 15e3 N m/rad (Fig 12, CB; '
              f'CI and CO at 1x and {_fmt_num(KC_CI_CO)}x); clutch damping ratio '
              + ', '.join(_fmt_num(z) for z in ZETA_C) + ' (Fig 13). Figs 7–13 use driver '
-             'excitation unless stated. Excitation amplitude 3 µm at the base circle (Θ = 4.26e-5 '
-             'rad) at the shaft frequency fm/50.')
+             'excitation unless stated. Excitation amplitude 3 µm at the base circle '
+             '(Θ = 4.26e-5 rad) at the shaft frequency fm/50.')
     L.append('')
     L.append('## The claims')
     L.append('')
@@ -1846,7 +1882,8 @@ def render_markdown(study: Study, claims: list[dict], info: dict) -> str:
     if tr:
         L.append('* **The excitation reading with clutches, not run.** Under the rig\'s excitation '
                  'the linearised gear-1 vibration per unit Θ, over the shaft frequencies '
-                 f'{tr["NC_driver"]["f_lo_hz"]:g}–{tr["NC_driver"]["f_hi_hz"]:g} Hz of the sweep, is '
+                 f'{tr["NC_driver"]["f_lo_hz"]:g}–{tr["NC_driver"]["f_hi_hz"]:g} Hz of the '
+                 'sweep, is '
                  + '; '.join(f'{k.replace("_", " ")} {v["min"]:.3f}–{v["max"]:.3f}'
                              for k, v in tr.items()) + '. In NC it is constant (the inertia '
                  'ratio), so one amplitude expresses "3 µm of resulting vibration" and the '
@@ -1871,7 +1908,8 @@ def render_markdown(study: Study, claims: list[dict], info: dict) -> str:
         stat = r['status'] + (f' ({len(m["faults"])} fault)' if m['faults'] else '')
         L.append(f'| `{name}` | {ov} | {stat} | {band_s(m["primary_band_hz"])} | '
                  f'{len(b["up"]["jumps"])}/{len(b["down"]["jumps"])} | '
-                 f'{um(b["up"].get("peak_odte_m", float("nan")))} at {hz(b["up"].get("peak_hz", float("nan")))}'
+                 f'{um(b["up"].get("peak_odte_m", float("nan")))} at '
+                 f'{hz(b["up"].get("peak_hz", float("nan")))}'
                  f' / {um(b["down"].get("peak_odte_m", float("nan")))} at '
                  f'{hz(b["down"].get("peak_hz", float("nan")))} | {m["backside_points"]} | '
                  f'{m["clutch_in_disengaged_points"]}/{m["clutch_out_disengaged_points"]} | '
@@ -1908,7 +1946,8 @@ def observations(study: Study) -> list[str]:
         out.append(f'The 3 µm excitation hardly reaches the DTE: across {", ".join(pairs)} the '
                    f'ODTE differs from the unexcited case of the same configuration by at most '
                    f'{100 * worst:.3g} % at any point. The excitation runs at the shaft frequency '
-                   f'fm/50 ({study.settings["f_start"] / 50:g}–{study.settings["f_stop"] / 50:g} Hz),'
+                   f'fm/50 ({study.settings["f_start"] / 50:g}–'
+                   f'{study.settings["f_stop"] / 50:g} Hz),'
                    f' far below the mesh mode, and its torque is below 0.3 N m against Ti = 150 '
                    f'N m; the clutch wind-up Ti/Kc = 0.01 rad is 235 times Θ.')
     kc_ok = [n for n in R if R[n]['metrics']['clutch_in_disengaged_points'] +
@@ -1928,24 +1967,31 @@ def observations(study: Study) -> list[str]:
     if drift:
         out.append('The gear "displacement" with excitation in NC (and CO, whose gears and driver '
                    'form a free chain) is a rigid-body drift, not a vibration: the excitation '
-                   'ripple starts from rest, so the chain picks up a mean speed −Θpω·J/(J1+J2) '
+                   'ripple starts from rest, so the chain picks up a mean speed '
+                   '−Θpω·J/(J1+J2) '
                    'that changes at every speed step. Final θ1 − θ1,static: ' +
                    ', '.join(f'{n} {rad(v)}' for n, v in drift) + '. Its sign follows from the '
                    'sin phase of the ripple and its size from the sweep length, not from the gear '
-                   'dynamics; a start on the excitation\'s periodic velocity would remove it.')
-    same_b = [n for n in ('NC_driver_b50um', 'NC_driver_b20um') if n in R and 'NC_driver' in R and
-              median_log_change(R[n]['rows'], R['NC_driver']['rows']) < 1e-6]
+                   'dynamics. Neither the initial state nor a speed step puts the chain on the '
+                   'excitation\'s periodic velocity; doing so would remove the drift.')
+    same_b = [f'{cfg}_driver at b = {_fmt_num(b)} µm' for cfg in ('NC', 'CB')
+              for b in HALF_BACKLASH_UM if b != B_NOM_UM and backlash_case(cfg, b) in R
+              and f'{cfg}_driver' in R
+              and R[backlash_case(cfg, b)]['metrics']['backside_points'] == 0
+              and max_log_change(R[backlash_case(cfg, b)]['rows'],
+                                 R[f'{cfg}_driver']['rows']) < 1e-6]
     if same_b:
-        out.append(f'Without back-side contact the gap size does not change the dynamics (the '
-                   f'backlash only offsets the DTE): {", ".join(same_b)} reproduce NC_driver to '
-                   f'within 1e-6 in ODTE.')
+        out.append('Without back-side contact the gap size does not change the dynamics (the '
+                   'backlash only offsets the DTE): ' + ', '.join(same_b) + ' reproduce the '
+                   'nominal b = 200 µm curve to within 1e-6 in ln ODTE at every point.')
     if has('CB_driver') and any(zc_case(z) in R for z in ZETA_C if z != ZETA_C_NOM):
         v = study.values('CB_driver')
         cc = 2 * ZETA_C_NOM * math.sqrt(v['clutch_stiffness'] * v['driver_inertia'])
         w = 2 * math.pi * R['CB_driver']['metrics']['fn_hz']
         out.append(f'Eq. (6) sizes the clutch damping on Kc and Ii: Cc = {cc:.3g} N m s/rad at '
                    f'ζc = {ZETA_C_NOM:g}, whose impedance at the CB mesh mode '
-                   f'({hz(w / 2 / math.pi)}) is Cc·ω = {cc * w:.3g} N m/rad, {cc * w / v["clutch_stiffness"]:.1f} '
+                   f'({hz(w / 2 / math.pi)}) is Cc·ω = {cc * w:.3g} N m/rad, '
+                   f'{cc * w / v["clutch_stiffness"]:.1f} '
                    f'times Kc. At mesh frequencies the clutch damper, not its spring, couples the '
                    f'gears to the driver and load, which is why ζc moves the CB resonance.')
     return out
@@ -1964,8 +2010,10 @@ def build_parser() -> argparse.ArgumentParser:
                          f'{QUICK["ratio"]:g}, settle {QUICK["settle_steps"]}, average '
                          f'{QUICK["average_steps"]} (the options below override it)')
     ap.add_argument('--ratio', metavar='R', help=f'grid ratio (default {PAPER["ratio"]:g})')
-    ap.add_argument('--f-start', metavar='HZ', help=f'first mesh frequency (default {PAPER["f_start"]:g})')
-    ap.add_argument('--f-stop', metavar='HZ', help=f'last mesh frequency (default {PAPER["f_stop"]:g})')
+    ap.add_argument('--f-start', metavar='HZ',
+                    help=f'first mesh frequency (default {PAPER["f_start"]:g})')
+    ap.add_argument('--f-stop', metavar='HZ',
+                    help=f'last mesh frequency (default {PAPER["f_stop"]:g})')
     ap.add_argument('--settle-steps', metavar='N', help=f'default {PAPER["settle_steps"]}')
     ap.add_argument('--average-steps', metavar='N', help=f'default {PAPER["average_steps"]}')
     ap.add_argument('--jobs', metavar='N', help='processes (default: one per core)')
@@ -2067,8 +2115,9 @@ def run(argv: Sequence[str] | None = None) -> int:
             runnable.append(c)
         n_proc = min(jobs or os.cpu_count() or 1, max(len(specs), 1))
         load = os.getloadavg()[0]
-        err.write(f'{PROG}: {len(specs)} up/down sweeps of '
-                  f'{len(sweep_plan(settings["f_start"], settings["f_stop"], settings["ratio"], "updown"))}'
+        n_pts = len(sweep_plan(settings['f_start'], settings['f_stop'], settings['ratio'],
+                               'updown'))
+        err.write(f'{PROG}: {len(specs)} up/down sweeps of {n_pts}'
                   f' points on {n_proc} processes'
                   f'{f" ({len(cases) - len(specs)} refused)" if len(specs) < len(cases) else ""}\n')
         t0 = time.monotonic()
@@ -2127,7 +2176,8 @@ def run(argv: Sequence[str] | None = None) -> int:
     v = {}
     for c in claims:
         v[c['verdict']] = v.get(c['verdict'], 0) + 1
-    err.write(f'{PROG}: wrote {len(pngs)} figures, {sum(1 for r in study.results.values() if r["csv"])}'
+    n_csv = sum(1 for r in study.results.values() if r['csv'])
+    err.write(f'{PROG}: wrote {len(pngs)} figures, {n_csv}'
               f' CSVs, results.json and {DOC_NAME} to {out}'
               f'{f" and {args.doc}" if args.doc else ""}; verdicts: '
               + ', '.join(f'{k} {n}' for k, n in v.items())
