@@ -64,6 +64,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 from rclpy.exceptions import ParameterUninitializedException
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
@@ -519,6 +520,9 @@ class SweepNode(Node):
         self._autostart_timer = None
         if self.get_parameter('autostart').value:
             self._autostart_timer = self.create_timer(0.0, self._on_autostart)
+        else:
+            self.get_logger().info(f'ready: call {self.get_fully_qualified_name()}/start to '
+                                   f'sweep {self._config.sim_node}')
 
     # ------------------------------------------------------------------ parameters
     def read_config(self) -> SweepConfig:
@@ -627,6 +631,8 @@ class SweepNode(Node):
     # ------------------------------------------------------------------ waiting
     async def _until(self, cond, deadline: float, what: str, point: str = '') -> None:
         while True:
+            if not self.context.ok():
+                raise _Shutdown()
             # the budget first: a point that took too long failed, even if it is done now
             if time.monotonic() > deadline:
                 present = self._sim_ready and self._sim_present()
@@ -945,11 +951,17 @@ class SweepNode(Node):
             await self._prepare(cfg)
             await self._sweep()
             outcome, error = 'done', None
+        except _Shutdown:
+            self._finish('interrupted', 'interrupted by a signal', restore_ok=False)
+            return
         except SweepStopped:
             outcome, error = 'stopped', 'stopped through ~/stop'
         except SweepError as exc:
             outcome, error = 'failed', str(exc)
         except Exception as exc:       # a bug must still end the sweep visibly
+            if not self.context.ok():  # rcl calls fail once a signal shut the context down
+                self._finish('interrupted', 'interrupted by a signal', restore_ok=False)
+                return
             outcome, error = 'failed', f'{type(exc).__name__}: {exc}'
         self._emit_stash()
         if outcome != 'done':
@@ -964,6 +976,11 @@ class SweepNode(Node):
                                       'the restore of its settings')
             except (SweepError, SweepStopped) as exc:
                 log.warning(f'could not restore the sim settings {self._restore}: {exc}')
+            except Exception:
+                if self.context.ok():
+                    raise
+                self._finish('interrupted', 'interrupted by a signal', restore_ok=False)
+                return
         self._finish(outcome, error)
 
     async def _prepare(self, cfg: SweepConfig) -> None:
@@ -1132,6 +1149,10 @@ class _Call:
         return f'point {self.point + 1}/{self.points} ({self.direction} {self.f:.1f} Hz): '
 
 
+class _Shutdown(Exception):
+    """The context was shut down (a signal): end without any more ROS calls."""
+
+
 class _StepFailed(Exception):
     """The sim answered ~/step with success=False (the message says why)."""
 
@@ -1146,19 +1167,29 @@ def main(args=None):
         return 2
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    idle_at_signal = False
+    signalled = False
     try:
+        # returns when the sweep ends (exit_when_done), or when a signal shuts the context down
         executor.spin_until_future_complete(node.exit_future)
-        node.flush()
     except (KeyboardInterrupt, ExternalShutdownException):
-        idle_at_signal = node.state != 'running'
-        node.interrupt()
+        signalled = True
+    except RCLError:
+        if node.context.ok():
+            raise
+        signalled = True
+    signalled = signalled or not node.context.ok()
+    try:
+        if signalled:
+            node.interrupt()
+        else:
+            node.flush()
     finally:
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown()
-    # a node kept up after its sweeps (exit_when_done false) ends cleanly on Ctrl-C
-    return 0 if idle_at_signal else node.exit_code
+    if signalled and node.outcome != 'interrupted':
+        return 0        # a node kept up after its sweeps (exit_when_done false) ends cleanly
+    return node.exit_code
 
 
 if __name__ == '__main__':

@@ -425,6 +425,15 @@ def test_bad_parameters_exit_2_naming_the_parameter(procs):
     assert 'f_start' in p.log_path.read_text()
 
 
+def test_an_idle_node_kept_up_exits_0_on_sigint(procs):
+    p = procs.start('sweep_node', {'autostart': False, 'exit_when_done': False}, 'idle')
+    deadline = time.monotonic() + TIMEOUT
+    while 'ready' not in p.log_path.read_text() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    p.send_signal(signal.SIGINT)
+    assert p.wait(TIMEOUT) == 0, p.log_path.read_text()
+
+
 def test_three_processes_sim_sweep_and_client(rclpy_context, procs, tmp_path):
     """The installed executables, as `ros2 run` starts them, and this test as the third
     process: the sweep (in namespace /rig, finding the sim by name) completes and its CSV is
@@ -446,7 +455,9 @@ def test_three_processes_sim_sweep_and_client(rclpy_context, procs, tmp_path):
     client.create_subscription(JointState, '/rig/sweep/odte', odte.append, QoSProfile(
         depth=1000, reliability=ReliabilityPolicy.RELIABLE))
     try:
-        procs.start('sim_node', {'paused': True, 'clutch_config': 'CB'}, 'sim')
+        # the sim playing in real time, as a user leaves it: the sweep pauses it, drops the
+        # batches still in flight, and lets it play on afterwards
+        procs.start('sim_node', {'clutch_config': 'CB'}, 'sim')
         sweep = procs.start('sweep_node', {
             **grid, 'sim_node': '/sim_node', 'excitation': 'driver',
             'sim_parameters': ['excitation_amplitude=4e-05'], 'output_dir': str(tmp_path),
@@ -476,7 +487,8 @@ def test_three_processes_sim_sweep_and_client(rclpy_context, procs, tmp_path):
         client.destroy_node()
 
 
-def test_sigint_keeps_the_completed_points(procs, tmp_path):
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_keeps_the_completed_points(procs, tmp_path, sig):
     grid = dict(f_start=2000.0, f_stop=3200.0, ratio=1.001, direction='up', settle_steps=20000,
                 average_steps=5000)
     procs.start('sim_node', {'paused': True}, 'sim')
@@ -488,7 +500,7 @@ def test_sigint_keeps_the_completed_points(procs, tmp_path):
             break
         time.sleep(0.05)
     assert sweep.poll() is None, sweep.log_path.read_text()
-    sweep.send_signal(signal.SIGINT)
+    sweep.send_signal(sig)
     assert sweep.wait(TIMEOUT) == 130, sweep.log_path.read_text()
     rows = read_csv(csv_path)
     assert len(rows) >= 3
