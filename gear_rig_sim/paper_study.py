@@ -1277,20 +1277,29 @@ def c_mitigate(ctx):
         'backlash': ({'NC': [backlash_case('NC', b) for b in HALF_BACKLASH_UM],
                       'CB': [backlash_case('CB', b) for b in HALF_BACKLASH_UM]}, '_driver'),
     }
-    parts, res, nums = [], [], {}
+    parts, better, ties, nums = [], [], [], {}
     for fam, (sets, nom) in fams.items():
         s = {}
         for cfg, names in sets.items():
             s[cfg] = _family_change(ctx, names, f'{cfg}{nom}')
-        res.append(s['CB'][0] < s['NC'][0])
-        nums[fam] = s
-        parts.append(f'{fam}: NC median ×{math.exp(s["NC"][0]):.3f} '
-                     f'(peak {100 * s["NC"][1]:.1f} %)'
-                     f', CB ×{math.exp(s["CB"][0]):.3f} (peak {100 * s["CB"][1]:.1f} %)')
+        (nm, npk), (cm, cpk) = s['NC'], s['CB']
+        tie = max(nm, npk, cm, cpk) < 0.01
+        good = (not tie and cm <= nm + 1e-3 and cpk <= npk + 0.01
+                and (nm - cm > 0.01 or npk - cpk > 0.01))
+        better.append(good)
+        ties.append(tie)
+        nums[fam] = {'NC': s['NC'], 'CB': s['CB'], 'cb_better': good, 'tie': tie}
+        parts.append(f'{fam}: NC median ×{math.exp(nm):.3f} (peak {100 * npk:.1f} %), CB '
+                     f'×{math.exp(cm):.3f} (peak {100 * cpk:.1f} %)'
+                     + (' — neither changes by 1 %' if tie else ' — CB less' if good else
+                        ' — CB not less'))
     ev = ('Largest change of ODTE against the nominal case within each family (median over '
-          'points of |ln ratio|, as a factor; peak change in brackets) — ' + '; '.join(parts) +
-          f'. CB changes less in {sum(res)} of {len(res)} families.')
-    return (HOLDS if all(res) else PARTLY if any(res) else NOT), ev, nums
+          'points of |ln ratio|, as a factor; largest peak-ODTE change in brackets) — ' +
+          '; '.join(parts) + f'. CB changes clearly less (by more than 1 %) in {sum(better)} of '
+          f'{len(better)} families; {sum(ties)} tie(s), where NC has no effect for the clutch '
+          f'to mitigate (that part of the claim is not supported).')
+    v = HOLDS if all(better) else NOT if not any(better) else PARTLY
+    return v, ev, nums
 
 
 def c_cb_best(ctx):
