@@ -70,7 +70,8 @@ def render_parameters_md() -> str:
             '--write`). Every one is a declared ROS parameter of `sim_node`, settable live with '
             '`ros2 param set /sim_node <name> <value>` and loadable with `--ros-args '
             '--params-file config/sim_node.yaml`. The model parameters (all but the last group) '
-            'are also `batch_sweep --set NAME=VALUE` options. Integers are accepted for float '
+            'are also `batch_sweep --set NAME=VALUE` options, except `mesh_frequency` and '
+            '`speed_ramp_rate`, which a sweep sets itself. Integers are accepted for float '
             'parameters. A rejected value returns `successful=False` with a reason naming the '
             'parameter and leaves the rig unchanged; changes take effect at the next tick '
             'boundary.\n\n' + render_table())
