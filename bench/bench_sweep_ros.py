@@ -13,7 +13,9 @@ point at dt 1e-5 s (3.56e7 steps), NC without excitation. Measured in the same r
    point) and its process wall time (start to exit, discovery included).
 
 Target: ROS at most 2x offline, for the sweep time against ``run_sweep`` and end to end
-against ``batch_sweep``. The ROS CSV must equal the offline one byte for byte.
+against ``batch_sweep``. The ROS CSV must equal the offline one byte for byte. CPU seconds of
+the sim and sweep processes and the load average are printed, so that a run disturbed by
+other work on the machine can be recognised; ``--repeat N`` runs the ROS half N times.
 Needs the Makefile's environment (AMENT_PREFIX_PATH): `make bench` or run_all.py under it.
 """
 from __future__ import annotations
@@ -52,6 +54,7 @@ def main(argv=None) -> int:
     ap.add_argument('--ratio', type=float, default=1.01)
     ap.add_argument('--settle-steps', type=int, default=100_000)
     ap.add_argument('--average-steps', type=int, default=10_000)
+    ap.add_argument('--repeat', type=int, default=1, help='ROS runs (each against the offline)')
     args = ap.parse_args(argv)
     spec = SweepSpec({}, args.f_start, args.f_stop, args.ratio, 'updown', args.settle_steps,
                      args.average_steps)
@@ -81,52 +84,76 @@ def main(argv=None) -> int:
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     batch = time.perf_counter() - t0
 
-    # 2. through ROS
-    sim_log = open(work / 'sim_node.log', 'w')
+    print(f'{"":<34} {"wall s":>8} {"x offline":>10} {"CPU s":>7}')
+    print(f'{"offline run_sweep (in process)":<34} {offline:8.2f} {1.0:10.2f}')
+    print(f'{"offline batch_sweep (command)":<34} {batch:8.2f} {batch / offline:10.2f}')
+    ok = True
+    try:
+        for r in range(args.repeat):
+            ok &= ros_run(spec, n, offline, batch, work, env, r)
+    finally:
+        lock.close()
+    print(f'load average {", ".join(f"{x:.2f}" for x in os.getloadavg())} at the end')
+    return 0 if ok else 1
+
+
+def wait_cpu(proc, timeout=None) -> float:
+    """Reap ``proc`` (SIGKILL after ``timeout`` s) and return its CPU seconds (user + system)."""
+    deadline = None if timeout is None else time.monotonic() + timeout
+    while True:
+        pid, status, ru = os.wait4(proc.pid, 0 if deadline is None else os.WNOHANG)
+        if pid:
+            proc.returncode = os.waitstatus_to_exitcode(status)
+            return ru.ru_utime + ru.ru_stime
+        if time.monotonic() > deadline:
+            proc.kill()
+            deadline = None
+        time.sleep(0.02)
+
+
+def ros_run(spec, n, offline, batch, work, env, r) -> bool:
+    sim_log = open(work / f'sim_node_{r}.log', 'w')
     sim = subprocess.Popen([executable('sim_node'), '--ros-args', '-p', 'paused:=true',
                             '-p', 'diagnostics_period:=1.0'], env=env, stdout=sim_log,
                            stderr=subprocess.STDOUT)
+    sweep_log = open(work / f'sweep_node_{r}.log', 'w')
     try:
         time.sleep(1.0)                      # let the sim come up (its start is not measured)
         t0 = time.perf_counter()
-        sweep = subprocess.run(
+        sweep = subprocess.Popen(
             [executable('sweep_node'), '--ros-args',
              '-p', f'f_start:={spec.f_start}', '-p', f'f_stop:={spec.f_stop}',
              '-p', f'ratio:={spec.ratio}', '-p', f'settle_steps:={spec.settle_steps}',
              '-p', f'average_steps:={spec.average_steps}', '-p', f'output_dir:={work}',
-             '-p', 'output_name:=ros'], env=env, capture_output=True, text=True)
+             '-p', f'output_name:=ros{r}'], env=env, stdout=sweep_log, stderr=subprocess.STDOUT)
+        sweep_cpu = wait_cpu(sweep)
         ros_process = time.perf_counter() - t0
     finally:
         sim.send_signal(signal.SIGINT)
-        try:
-            sim.wait(10)
-        except subprocess.TimeoutExpired:
-            sim.kill()
-            sim.wait()
+        sim_cpu = wait_cpu(sim, timeout=10)
         sim_log.close()
-        lock.close()
+        sweep_log.close()
     if sweep.returncode != 0:
-        print(sweep.stderr[-3000:])
+        print((work / f'sweep_node_{r}.log').read_text()[-3000:])
         print(f'FAIL: sweep_node exited {sweep.returncode}')
-        return 1
-    summary = json.loads((work / 'ros.json').read_text())
+        return False
+    summary = json.loads((work / f'ros{r}.json').read_text())
     ros_sweep = summary['timing']['sweep_wall_s']
-    equal = (work / 'ros.csv').read_bytes() == (work / 'offline.csv').read_bytes()
-
-    print(f'{"":<34} {"wall s":>8} {"x offline":>10}')
-    print(f'{"offline run_sweep (in process)":<34} {offline:8.2f} {1.0:10.2f}')
-    print(f'{"offline batch_sweep (command)":<34} {batch:8.2f} {batch / offline:10.2f}')
-    print(f'{"ROS sweep (reset to last point)":<34} {ros_sweep:8.2f} {ros_sweep / offline:10.2f}')
-    print(f'{"ROS sweep_node process":<34} {ros_process:8.2f} {ros_process / offline:10.2f}'
-          f'   ({ros_process / batch:.2f} x batch_sweep)')
-    print(f'ROS per point: {1e3 * summary["timing"]["point_wall_mean_s"]:.2f} ms, '
-          f'offline per point {1e3 * offline / n:.2f} ms; '
-          f'ROS CSV {"==" if equal else "!="} offline CSV (byte for byte)')
+    equal = (work / f'ros{r}.csv').read_bytes() == (work / 'offline.csv').read_bytes()
+    tag = f' #{r + 1}' if r else ''
+    print(f'{"ROS sweep (reset to last point)" + tag:<34} {ros_sweep:8.2f} '
+          f'{ros_sweep / offline:10.2f} {sim_cpu:7.2f}  (sim_node CPU, its start included)')
+    print(f'{"ROS sweep_node process" + tag:<34} {ros_process:8.2f} '
+          f'{ros_process / offline:10.2f} {sweep_cpu:7.2f}  ({ros_process / batch:.2f} x '
+          'batch_sweep)')
+    print(f'  per point {1e3 * summary["timing"]["point_wall_mean_s"]:.2f} ms (offline '
+          f'{1e3 * offline / n:.2f} ms); ROS CSV {"==" if equal else "!="} offline CSV '
+          '(byte for byte)')
     ok = equal and ros_sweep <= TARGET_RATIO * offline and ros_process <= TARGET_RATIO * batch
-    print(f'target ROS <= {TARGET_RATIO:g}x offline: {"met" if ok else "NOT MET"} '
+    print(f'  target ROS <= {TARGET_RATIO:g}x offline: {"met" if ok else "NOT MET"} '
           f'(sweep {ros_sweep / offline:.2f}x run_sweep, process {ros_process / batch:.2f}x '
           'batch_sweep)')
-    return 0 if ok else 1
+    return ok
 
 
 if __name__ == '__main__':
