@@ -63,6 +63,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -506,14 +507,18 @@ class SweepNode(Node):
         self._progress = {}
         self._vanished_since = None
 
+        # no QoS event handlers on the publishers: each is one more entity in every executor
+        # wait, and the executor waits about twenty times a point
+        quiet = PublisherEventCallbacks(use_default_callbacks=False)
         self._pub_odte = self.create_publisher(JointState, ODTE_TOPIC, QoSProfile(
-            depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+            depth=1000, reliability=ReliabilityPolicy.RELIABLE), event_callbacks=quiet)
         self._pub_point = self.create_publisher(Float64MultiArray, POINT_TOPIC, QoSProfile(
-            depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+            depth=1000, reliability=ReliabilityPolicy.RELIABLE), event_callbacks=quiet)
         self._pub_summary = self.create_publisher(String, SUMMARY_TOPIC, QoSProfile(
             depth=1, reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL))
-        self._pub_diag = self.create_publisher(DiagnosticArray, I.DIAGNOSTICS, 10)
+            durability=DurabilityPolicy.TRANSIENT_LOCAL), event_callbacks=quiet)
+        self._pub_diag = self.create_publisher(DiagnosticArray, I.DIAGNOSTICS, 10,
+                                               event_callbacks=quiet)
         self.create_service(Trigger, SRV_START, self._srv_start)
         self.create_service(Trigger, SRV_STOP, self._srv_stop)
         self._watchdog = self.create_timer(WATCHDOG_S, self._on_watchdog)
