@@ -457,6 +457,9 @@ PARAMETERS = {
     'output_dir': ('.', _descriptor('Directory of the CSV and the JSON summary', S)),
     'output_name': ('sweep', _descriptor('File stem: <output_dir>/<output_name>.csv and .json', S)),
     'autostart': (True, _descriptor('Start the sweep as soon as the node is up', B)),
+    'running': (False, _descriptor(
+        'True while a sweep runs. Set it true to start one, false to stop it (as ~/start and '
+        '~/stop); the node sets it itself when a sweep starts and ends', B)),
     'exit_when_done': (True, _descriptor(
         'Exit when the sweep ends (code 0 done, 1 failed, 3 stopped); false keeps the node up '
         'for ~/start', B)),
@@ -487,11 +490,13 @@ class SweepNode(Node):
                     self.set_parameters([Parameter(name, Parameter.Type.STRING_ARRAY, [])])
             else:
                 self.declare_parameter(name, default, desc)
+        self._mirroring = False
+        self._state = 'idle'
         self.add_on_set_parameters_callback(self._on_set)
+        self.add_post_set_parameters_callback(self._after_set)
         # checked now, so that main exits 2 at once on a bad launch
         self._config = self.read_config()
 
-        self._state = 'idle'
         self._task = None
         self._stop = False
         self._outcome: str | None = None
@@ -523,7 +528,7 @@ class SweepNode(Node):
         self.create_service(Trigger, SRV_STOP, self._srv_stop)
         self._watchdog = self.create_timer(WATCHDOG_S, self._on_watchdog)
         self._autostart_timer = None
-        if self.get_parameter('autostart').value:
+        if self.get_parameter('autostart').value or self.get_parameter('running').value:
             self._autostart_timer = self.create_timer(0.0, self._on_autostart)
         else:
             self.get_logger().info(f'ready: call {self.get_fully_qualified_name()}/start to '
@@ -534,11 +539,20 @@ class SweepNode(Node):
         return make_config(lambda n: self.get_parameter(n).value, self.get_namespace())
 
     def _on_set(self, params) -> SetParametersResult:
-        if getattr(self, '_state', 'idle') == 'running':
-            names = ', '.join(p.name for p in params)
-            return SetParametersResult(successful=False,
-                                       reason=f'{names}: a sweep is running; call ~/stop first')
+        if self._mirroring:
+            return SetParametersResult(successful=True)
+        others = [p.name for p in params if p.name != 'running']
+        if self._state == 'running' and others:
+            return SetParametersResult(successful=False, reason=(
+                f'{", ".join(others)}: a sweep is running; stop it first (~/stop, or running '
+                'false)'))
         for p in params:
+            if p.name == 'running' and p.value and self._state != 'running':
+                try:
+                    self.read_config()
+                except ParameterError as exc:
+                    return SetParametersResult(successful=False,
+                                               reason=f'running: bad parameter: {exc}')
             choices = CHOICES.get(p.name)
             if choices is not None:
                 if p.value not in choices:
@@ -553,6 +567,28 @@ class SweepNode(Node):
                             return SetParametersResult(successful=False,
                                                        reason=f'sim_parameters: {exc}')
         return SetParametersResult(successful=True)
+
+    def _after_set(self, params) -> None:
+        if self._mirroring:
+            return
+        for p in params:
+            if p.name == 'running':
+                if p.value and self._state != 'running':
+                    ok, msg = self.start()
+                    if not ok:
+                        self.get_logger().error(msg)
+                elif not p.value and self._state == 'running':
+                    self._stop = True
+
+    def _mirror_running(self, value: bool) -> None:
+        """Keep the ``running`` parameter true exactly while a sweep runs."""
+        if self.get_parameter('running').value == value or not self.context.ok():
+            return
+        self._mirroring = True
+        try:
+            self.set_parameters([Parameter('running', value=value)])
+        finally:
+            self._mirroring = False
 
     # ------------------------------------------------------------------ state
     @property
@@ -596,6 +632,7 @@ class SweepNode(Node):
         self._error = None
         self._summary = None
         self._task = self.executor.create_task(self._run(cfg))
+        self._mirror_running(True)
         return True, f'sweep started: {cfg.sim_node}, results in {cfg.csv_path}'
 
     def _on_autostart(self):
@@ -1081,6 +1118,7 @@ class SweepNode(Node):
         cfg = self._cfg
         self._outcome, self._error = outcome, error
         self._state = outcome
+        self._mirror_running(False)
         if self._csv is not None:
             if getattr(self, '_stash', None) is not None:
                 self._emit_stash(publish=restore_ok and self.context.ok())

@@ -317,6 +317,38 @@ def test_stop_and_start_services(rig, tmp_path, nc_reference):
     assert node.rows == [r for r in nc_reference if r['direction'] == 'up']
 
 
+def test_the_running_parameter_starts_and_stops_a_sweep(rig, tmp_path, nc_reference):
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    from gear_rig_sim.sweep_node import SweepNode
+    h = rig()
+    node = h.add(SweepNode(context=h.context, parameter_overrides=sweep_params(
+        tmp_path, autostart=False)))
+    client = AsyncParameterClient(h.client, '/sweep_node')
+    assert h.spin(client.services_are_ready)
+
+    def set_(**values):
+        fut = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
+        assert h.spin(fut.done)
+        return fut.result().results[0]
+    h.spin(lambda: False, 0.2)
+    assert node.state == 'idle' and node.get_parameter('running').value is False
+    # a bad combination is refused when running is set, with the reason
+    assert set_(f_start=4000.0).successful
+    r = set_(running=True)
+    assert not r.successful and 'f_start' in r.reason and 'below f_stop' in r.reason
+    assert set_(f_start=2000.0).successful
+    assert set_(running=True).successful
+    assert h.spin(lambda: len(node.rows) >= 2)
+    assert node.state == 'running'
+    r = set_(ratio=1.05)
+    assert not r.successful and 'a sweep is running' in r.reason
+    assert set_(running=False).successful
+    assert h.spin(lambda: node.state == 'stopped')
+    assert node.get_parameter('running').value is False
+    assert read_csv(tmp_path / 'sweep.csv') == nc_reference[:len(node.rows)]
+
+
 def test_a_lost_batch_fails_the_point_loudly(rig, tmp_path, nc_reference):
     from gear_rig_sim.sweep_node import SweepNode
     h = rig()
