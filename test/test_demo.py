@@ -1,0 +1,44 @@
+"""The README's main job, reduced: three processes, a recorded sweep, consistent outputs."""
+import json
+
+import numpy as np
+import pytest
+
+from gear_rig_sim import demo
+from gear_rig_sim.model.sweep import SweepSpec, read_csv, run_sweep
+
+
+@pytest.mark.slow
+def test_demo_leaves_a_consistent_run_folder(tmp_path, capsys):
+    args = ['--out', str(tmp_path), '--f-start', '2100', '--f-stop', '2400', '--ratio', '1.05',
+            '--settle-steps', '20000', '--average-steps', '5000']
+    assert demo.main(args) == 0
+    out = capsys.readouterr().out
+    (run,) = list(tmp_path.iterdir())
+    assert str(run) in out and 'rerun ' in out
+    for name in ('bag/metadata.yaml', 'sweep.csv', 'sweep.json', 'odte_vs_fm.png'):
+        assert (run / name).is_file(), name
+    assert (run / 'odte_vs_fm.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    rows = read_csv(run / 'sweep.csv')
+    # the ROS sweep is the offline sweep, point for point
+    offline = run_sweep(SweepSpec(f_start=2100, f_stop=2400, ratio=1.05, direction='updown',
+                                  settle_steps=20000, average_steps=5000))
+    assert [r['odte_m'] for r in rows] == [r['odte_m'] for r in offline]
+    # the bag holds every point's result and every DTE batch, readable by rosbags
+    from rosbags.highlevel import AnyReader
+    from pathlib import Path
+    with AnyReader([Path(run / 'bag')]) as reader:
+        odte = {}
+        batches = 0
+        for conn, _, raw in reader.messages():
+            if conn.topic == '/sweep/odte':
+                msg = reader.deserialize(raw, conn.msgtype)
+                odte[round(msg.velocity[0], 6), msg.name[0]] = msg.position[0]
+            elif conn.topic == '/dte_batch':
+                batches += reader.deserialize(raw, conn.msgtype).layout.dim[0].size
+    assert len(odte) == len(rows)
+    for r in rows:
+        assert odte[round(r['mesh_frequency_hz'], 6), f'odte_{r["direction"]}'] == r['odte_m']
+    summary = json.loads((run / 'sweep.json').read_text())
+    # every integration step of the sweep is in the bag
+    assert batches == summary['timing']['sim_steps'] == len(rows) * 25000
