@@ -136,6 +136,7 @@ RESTORED = ('paused', 'steps_per_tick', 'step_ticks', 'speed_ramp_rate', 'real_t
 
 EXIT_CODES = {'done': 0, 'failed': 1, 'bad_parameters': 2, 'stopped': 3, 'interrupted': 130}
 SPEED_UNITS = ('hz', 'rpm')
+MODES = ('stepped', 'live')
 
 
 # ---------------------------------------------------------------------------- CDR
@@ -227,6 +228,7 @@ class SweepConfig:
     output_name: str = 'sweep'
     point_timeout: float = 60.0
     sim_timeout: float = 30.0
+    mode: str = 'stepped'
 
     @property
     def csv_path(self) -> Path:
@@ -314,6 +316,9 @@ def make_config(get, namespace: str = '/') -> SweepConfig:
         if 'excitation_amplitude' in sim_values and sim_values['excitation_amplitude'] != amp:
             raise ParameterError('excitation_amplitude', 'also given in sim_parameters')
         sim_values['excitation_amplitude'] = amp
+    mode = get('mode')
+    if mode not in MODES:
+        raise ParameterError('mode', f'{mode!r} is not one of {", ".join(MODES)}')
     out_dir, out_name = get('output_dir') or '.', get('output_name')
     if not re.fullmatch(r'[A-Za-z0-9][A-Za-z0-9_.-]*', out_name or ''):
         raise ParameterError('output_name',
@@ -330,7 +335,7 @@ def make_config(get, namespace: str = '/') -> SweepConfig:
                        f_stop=f_stop, ratio=ratio, points=points, speed_unit=unit,
                        direction=direction, settle_steps=settle, average_steps=average,
                        sim_values=sim_values, sim_parameters=texts, output_dir=out_dir,
-                       output_name=out_name, **timeouts)
+                       output_name=out_name, mode=mode, **timeouts)
 
 
 # ---------------------------------------------------------------------------- outputs
@@ -443,6 +448,10 @@ PARAMETERS = {
     'average_steps': (10_000, _descriptor(
         'Integration steps of each measured window; one tick of the sim [steps]', L, lo=1,
         hi=MAX_TICK_STEPS, integer=True)),
+    'mode': ('stepped', _descriptor(
+        'stepped: the sim is paused and stepped, and the results are bit for bit batch_sweep\'s; '
+        'live: the sim plays at its own pace and each point is measured from the first tick '
+        'at the new speed (windows must then be whole ticks of the sim)', S, choices=MODES)),
     'excitation': ('', _descriptor(
         "Excitation to command: none, driver, load or both ('' keeps the sim's)", S,
         choices=('',) + EXCITATIONS)),
@@ -471,7 +480,7 @@ PARAMETERS = {
 
 
 #: the string parameters with a fixed set of values
-CHOICES = {'speed_unit': SPEED_UNITS, 'direction': DIRECTIONS,
+CHOICES = {'speed_unit': SPEED_UNITS, 'direction': DIRECTIONS, 'mode': MODES,
            'excitation': ('',) + EXCITATIONS, 'clutch_config': ('',) + CLUTCH_CONFIGS}
 
 
@@ -751,6 +760,8 @@ class SweepNode(Node):
 
     # ------------------------------------------------------------------ batches
     def _on_batch(self, data) -> None:
+        if self._state != 'running':
+            return                            # a playing sim between sweeps: not ours to keep
         try:
             self._inbox.append(split_dte_batch(data))
         except ValueError as exc:
@@ -780,23 +791,15 @@ class SweepNode(Node):
 
     def _check_batch(self, h, s, ctx: dict, label: str) -> None:
         """Every check that makes a lost, foreign or early batch fail loudly."""
+        self._check_stream(h, s, label)      # a gap first: it explains whatever follows
+        self._check_run(h, s, ctx, label)
+
+    def _check_run(self, h, s, ctx: dict, label: str) -> None:
+        """The batch ran as the sweep commanded: tick size, revision, mesh frequency."""
         seq = int(h[I.H_SEQUENCE])
-        if seq != self._next_seq:
-            raise SweepError(f'{label}lost dte_batch: expected sequence {self._next_seq}, '
-                             f'got {seq}')
-        first = int(h[I.H_FIRST_STEP])
-        if self._next_step is not None and first != self._next_step:
-            raise SweepError(f'{label}dte_batch {seq} starts at step {first}, expected '
-                             f'{self._next_step}')
-        if self._last_dte is not None and h[I.H_DTE_BEFORE] != self._last_dte:
-            raise SweepError(f'{label}dte_batch {seq} does not continue the previous one '
-                             '(H_DTE_BEFORE differs from its last sample)')
         if s.size != ctx['steps']:
             raise SweepError(f'{label}dte_batch {seq} has {s.size} samples, expected a tick '
                              f'of {ctx["steps"]}')
-        if int(h[I.H_EPOCH]) != self._epoch:
-            raise SweepError(f'{label}the sim was re-initialised during the sweep (epoch '
-                             f'{int(h[I.H_EPOCH])}, the sweep reset it to {self._epoch})')
         rev = int(h[I.H_REVISION])
         if ctx['rev'] is None:               # the first batch after the reset
             ctx['rev'] = self._rev_latest = rev
@@ -808,6 +811,23 @@ class SweepNode(Node):
         if h[I.H_MESH_FREQUENCY] != f or h[I.H_MESH_FREQUENCY_END] != f:
             raise SweepError(f'{label}dte_batch {seq} ran at {h[I.H_MESH_FREQUENCY]!r} .. '
                              f'{h[I.H_MESH_FREQUENCY_END]!r} Hz, commanded {f!r} Hz')
+
+    def _check_stream(self, h, s, label: str) -> None:
+        """The batch is the next one of the sweep's epoch: nothing lost, nothing re-initialised."""
+        seq = int(h[I.H_SEQUENCE])
+        if seq != self._next_seq:
+            raise SweepError(f'{label}lost dte_batch: expected sequence {self._next_seq}, '
+                             f'got {seq}')
+        first = int(h[I.H_FIRST_STEP])
+        if self._next_step is not None and first != self._next_step:
+            raise SweepError(f'{label}dte_batch {seq} starts at step {first}, expected '
+                             f'{self._next_step}')
+        if self._last_dte is not None and h[I.H_DTE_BEFORE] != self._last_dte:
+            raise SweepError(f'{label}dte_batch {seq} does not continue the previous one '
+                             '(H_DTE_BEFORE differs from its last sample)')
+        if int(h[I.H_EPOCH]) != self._epoch:
+            raise SweepError(f'{label}the sim was re-initialised during the sweep (epoch '
+                             f'{int(h[I.H_EPOCH])}, the sweep reset it to {self._epoch})')
         if self._half_backlash is None:
             self._half_backlash = float(h[I.H_HALF_BACKLASH])
             self._dt = float(h[I.H_DT])
@@ -910,8 +930,63 @@ class SweepNode(Node):
                 raise SweepError(f'{label}numerical fault: {exc}') from None
             if call.last:
                 self._point_walls.append(time.monotonic() - self._point_t0)
-                self._stash = (call, last)
+                self._stash = (call, [last])
         self._emit_stash()
+
+    async def _sweep_live(self) -> None:
+        """Every point on a playing sim: set the speed, then measure from the first tick that
+        runs with it (the ticks before it, at the previous speed, are dropped)."""
+        cfg, n, tick = self._cfg, len(self._plan), self._tick_steps
+        n_settle, n_avg = cfg.settle_steps // tick, cfg.average_steps // tick
+        prev_rev = None
+        for i, (direction, f) in enumerate(self._plan):
+            call = _Call(i, n, direction, float(f), tick, n_settle + n_avg, True, True)
+            label = call.label
+            self._arm('point_timeout')
+            t0 = time.monotonic()
+            change = {'mesh_frequency': call.f} if self._current.get(
+                'mesh_frequency') != call.f else {}
+            if change:
+                await self._await_set(self._send_set(change), change, label, 'the next point')
+            ctx = {'f': call.f, 'steps': tick, 'rev': self._rev_latest}
+            self._emit_stash()
+            window = await self._collect_live(ctx, prev_rev, n_settle, n_avg, label)
+            prev_rev = ctx['rev']
+            self._point_walls.append(time.monotonic() - t0)
+            self._stash = (call, window)
+        self._emit_stash()
+
+    async def _collect_live(self, ctx: dict, prev_rev, n_settle: int, n_avg: int,
+                            label: str) -> list:
+        """The average window's batches: ``n_settle`` ticks after the first tick with the
+        point's revision are discarded, the next ``n_avg`` kept; later ones stay queued."""
+        got = 0
+        window = []
+
+        def progressed():
+            nonlocal got
+            while self._inbox:
+                item = self._inbox.popleft()
+                if isinstance(item, Exception):
+                    raise SweepError(f'{label}unreadable dte_batch: {item}')
+                h, s = item
+                if got == 0 and int(h[I.H_SEQUENCE]) < self._next_seq:
+                    continue                 # published before the sweep's reset
+                self._check_stream(h, s, label)
+                if got == 0 and ctx['rev'] is not None and int(h[I.H_REVISION]) != ctx['rev']:
+                    if int(h[I.H_REVISION]) == prev_rev:
+                        continue             # the previous speed, until the change lands
+                self._check_run(h, s, ctx, label)
+                got += 1
+                if got > n_settle:
+                    window.append(item)
+                if got == n_settle + n_avg:
+                    return True
+            return False
+
+        await self._until(progressed, self._deadline, f'the ticks of {self._cfg.sim_node}',
+                          label)
+        return window
 
     def _check_inbox_empty(self, label: str) -> None:
         while self._inbox:                   # anything here now was not asked for
@@ -931,16 +1006,22 @@ class SweepNode(Node):
         """Compute, write and publish the row of the point whose batches are all in."""
         if self._stash is None:
             return
-        call, (h, s) = self._stash
+        call, batches = self._stash
         self._stash = None
         row = self._base_row(call)
-        acc = accumulate_samples(s, float(h[I.H_DTE_BEFORE]), float(h[I.H_HALF_BACKLASH]))
-        acc[K.A_IN_DISENGAGED] = h[I.H_CLUTCH_IN_DISENGAGED]
-        acc[K.A_OUT_DISENGAGED] = h[I.H_CLUTCH_OUT_DISENGAGED]
-        acc[K.A_IN_EVENTS] = h[I.H_CLUTCH_IN_EVENTS]
-        acc[K.A_OUT_EVENTS] = h[I.H_CLUTCH_OUT_EVENTS]
-        acc[K.A_SUM_THETA1] = h[I.H_SUM_THETA1]
-        acc[K.A_SUM_THETA2] = h[I.H_SUM_THETA2]
+        h0, h, s = batches[0][0], batches[-1][0], batches[-1][1]
+        samples = s if len(batches) == 1 else np.concatenate([b[1] for b in batches])
+        acc = accumulate_samples(samples, float(h0[I.H_DTE_BEFORE]),
+                                 float(h0[I.H_HALF_BACKLASH]))
+        for a, k in ((K.A_IN_DISENGAGED, I.H_CLUTCH_IN_DISENGAGED),
+                     (K.A_OUT_DISENGAGED, I.H_CLUTCH_OUT_DISENGAGED),
+                     (K.A_IN_EVENTS, I.H_CLUTCH_IN_EVENTS),
+                     (K.A_OUT_EVENTS, I.H_CLUTCH_OUT_EVENTS),
+                     (K.A_SUM_THETA1, I.H_SUM_THETA1), (K.A_SUM_THETA2, I.H_SUM_THETA2)):
+            total = batches[0][0][k]          # one tick (stepped): the kernel's own value
+            for b in batches[1:]:
+                total += b[0][k]              # several (live): the sum of the tick sums
+            acc[a] = total
         stats = from_accumulator(acc).as_dict()
         stats.pop('steps')
         row.update(stats)
@@ -991,7 +1072,7 @@ class SweepNode(Node):
             return
         try:
             await self._prepare(cfg)
-            await self._sweep()
+            await (self._sweep_live() if cfg.mode == 'live' else self._sweep())
             outcome, error = 'done', None
         except _Shutdown:
             self._finish('interrupted', 'interrupted by a signal', restore_ok=False)
@@ -1040,16 +1121,32 @@ class SweepNode(Node):
         self._sim_ready = True
         self._arm('point_timeout')
         old = await self._get(list(RESTORED) + ['mesh_frequency'])
-        r = await self._call('pause')
-        if not r.success:
-            raise SweepError(f'before the first point: {cfg.sim_node}/pause failed: {r.message}')
-        self._current = dict(old, paused=True)
-        # what the sweep changes on its own account goes back when it ends
-        self._restore = {k: old[k] for k in RESTORED}
-        ticks = tick_plan(cfg.settle_steps, cfg.average_steps)
+        live = cfg.mode == 'live'
         values = dict(cfg.sim_values)
-        values.update(speed_ramp_rate=0.0, real_time_factor=0.0, steps_per_tick=ticks[0][0],
-                      step_ticks=ticks[0][1])
+        values['speed_ramp_rate'] = 0.0
+        if live:
+            self._tick_steps = int(old['steps_per_tick'])
+            for name in ('settle_steps', 'average_steps'):
+                if getattr(cfg, name) % self._tick_steps:
+                    raise SweepError(
+                        f'before the first point: {name} = {getattr(cfg, name)} is not a whole '
+                        f'number of the sim\'s ticks (steps_per_tick = {self._tick_steps}); '
+                        'live mode measures whole ticks')
+            self._current = dict(old)
+            self._restore = {k: old[k] for k in ('paused', 'speed_ramp_rate')}
+            ticks = [(self._tick_steps, (cfg.settle_steps + cfg.average_steps)
+                      // self._tick_steps)]
+        else:
+            r = await self._call('pause')
+            if not r.success:
+                raise SweepError(f'before the first point: {cfg.sim_node}/pause failed: '
+                                 f'{r.message}')
+            self._current = dict(old, paused=True)
+            # what the sweep changes on its own account goes back when it ends
+            self._restore = {k: old[k] for k in RESTORED}
+            ticks = tick_plan(cfg.settle_steps, cfg.average_steps)
+            values.update(real_time_factor=0.0, steps_per_tick=ticks[0][0],
+                          step_ticks=ticks[0][1])
         teeth_values = await self._get(['gear1_teeth']) if 'gear1_teeth' not in values else \
             {'gear1_teeth': values['gear1_teeth']}
         self._teeth = int(teeth_values['gear1_teeth'])
@@ -1071,10 +1168,14 @@ class SweepNode(Node):
         self._t_swept = time.monotonic()
         self._next_seq = int(m.group(1)) + 1
         self._epoch = int(m.group(2))
+        if live and self._current.get('paused'):
+            await self._await_set(self._send_set({'paused': False}), {'paused': False},
+                                  'before the first point: ', 'to play')
         log.info(f'{cfg.sim_node} reset at tick {m.group(1)}; sweeping '
                  f'{len(self._plan)} points, {cfg.direction}, '
                  f'{self._plan[0][1]:g}..{max(f for _, f in self._plan):g} Hz, windows '
-                 f'{cfg.settle_steps}/{cfg.average_steps} steps, ticks {ticks}')
+                 f'{cfg.settle_steps}/{cfg.average_steps} steps, ticks {ticks}'
+                 + (', live' if live else ''))
 
     # ------------------------------------------------------------------ publishing
     def _publish_point(self, row: dict, end_time) -> None:
@@ -1140,7 +1241,12 @@ class SweepNode(Node):
                           'average_steps': cfg.average_steps},
                 'sim_parameters': dict(cfg.sim_values),
                 'model_values': self._model_values,
-                'tick_plan': [list(t) for t in tick_plan(cfg.settle_steps, cfg.average_steps)],
+                'mode': cfg.mode,
+                'tick_plan': ([list(t) for t in tick_plan(cfg.settle_steps, cfg.average_steps)]
+                              if cfg.mode == 'stepped' else
+                              [[getattr(self, '_tick_steps', None),
+                                (cfg.settle_steps + cfg.average_steps)
+                                // (getattr(self, '_tick_steps', None) or 1)]]),
             },
             'timing': {'wall_time_s': round(wall, 3),
                        'setup_wall_s': (round(self._t_swept - self._t0, 3)

@@ -349,6 +349,41 @@ def test_the_running_parameter_starts_and_stops_a_sweep(rig, tmp_path, nc_refere
     assert read_csv(tmp_path / 'sweep.csv') == nc_reference[:len(node.rows)]
 
 
+def test_live_mode_on_a_playing_sim_agrees_with_the_offline_sweep(rig, tmp_path, nc_reference):
+    """Live: the sim plays (here at 5x real time) and each point is measured from the first tick
+    at its speed. The ticks the sim runs at the old speed while the change travels make the
+    difference; the issue's bar is ODTE within 1 % at >= 95 % of points and the jumps within
+    one grid step."""
+    h = rig(sim={'paused': False, 'real_time_factor': 5.0})
+    node = run_in_process(h, tmp_path, mode='live')
+    assert node.outcome == 'done', node.error
+    rows = node.rows
+    assert [(r['direction'], r['mesh_frequency_hz']) for r in rows] == \
+        [(r['direction'], r['mesh_frequency_hz']) for r in nc_reference]
+    rel = np.array([abs(a['odte_m'] / b['odte_m'] - 1) for a, b in zip(rows, nc_reference)])
+    assert np.mean(rel < 0.01) >= 0.95, rel
+    live, ref = summarize(rows), summarize(nc_reference)
+    grid = frequency_grid(NC['f_start'], NC['f_stop'], NC['ratio'])
+    for d in ('up', 'down'):
+        assert len(live['jumps'][d]) == len(ref['jumps'][d]), (d, live['jumps'], ref['jumps'])
+        for a, b in zip(live['jumps'][d], ref['jumps'][d]):
+            steps = abs(np.searchsorted(grid, a['to_hz'] - 1e-6)
+                        - np.searchsorted(grid, b['to_hz'] - 1e-6))
+            assert a['kind'] == b['kind'] and steps <= 1
+    # it measured more steps than it kept (the ticks before each change), and the sim plays on
+    assert node.summary['timing']['sim_steps'] > len(rows) * 25000
+    assert node.summary['inputs']['mode'] == 'live'
+    assert h.sim.get_parameter('paused').value is False
+    assert h.sim.get_parameter('steps_per_tick').value == 1000
+
+
+def test_live_mode_needs_whole_ticks(rig, tmp_path):
+    h = rig(sim={'paused': False, 'real_time_factor': 5.0})
+    node = run_in_process(h, tmp_path, mode='live', settle_steps=20500)
+    assert node.outcome == 'failed'
+    assert 'settle_steps = 20500 is not a whole number of the sim' in node.error
+
+
 def test_a_lost_batch_fails_the_point_loudly(rig, tmp_path, nc_reference):
     from gear_rig_sim.sweep_node import SweepNode
     h = rig()
