@@ -24,6 +24,10 @@ boundary that the sweep chose:
   end, the revision of the sweep's last parameter change (one change per atomic set), the epoch
   of the sweep's reset and the sample count. Anything else fails the point loudly.
 
+``mode: live`` instead sweeps a playing sim (real time, for watching): each point is measured
+from the first tick that carries the new revision, the windows are whole ticks of the sim's own
+length, and the results differ slightly from ``batch_sweep`` (``docs/sweep.md`` says why).
+
 Result topics (relative to this node's namespace; layouts below):
 
 ``sweep/odte`` (sensor_msgs/JointState)
@@ -518,7 +522,6 @@ class SweepNode(Node):
         self._sub_topic = None
         self._sim = None
         self._csv: CsvAppender | None = None
-        self._progress = {}
         self._vanished_since = None
 
         # no QoS event handlers on the publishers: each is one more entity in every executor
