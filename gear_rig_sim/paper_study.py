@@ -338,10 +338,47 @@ def reversals(freqs, vals, lo=None, hi=None) -> list[float]:
     return out
 
 
+def merge_jumps(jumps) -> list[dict]:
+    """Jumps of the same kind on consecutive grid steps as one (a transition spread over two
+    points is one jump)."""
+    out: list[dict] = []
+    for j in jumps:
+        last = out[-1] if out else None
+        if last and last['kind'] == j['kind'] and math.isclose(last['to_hz'], j['from_hz']):
+            out[-1] = dict(last, to_hz=j['to_hz'], odte_after_m=j['odte_after_m'],
+                           ratio=last['ratio'] * j['ratio'])
+        else:
+            out.append(dict(j))
+    return out
+
+
+def repeated(jumps) -> bool:
+    """Jumps of both kinds: the response went up and came back (or down and back)."""
+    return len({j['kind'] for j in jumps}) == 2
+
+
 def interior_jumps(jumps, lo, hi) -> list[dict]:
     """Jumps with both ends inside [lo, hi] (a steady hysteresis loop jumps only at its edges)."""
     return [j for j in jumps if lo * (1 - 1e-9) <= min(j['from_hz'], j['to_hz'])
             and max(j['from_hz'], j['to_hz']) <= hi * (1 + 1e-9)]
+
+
+def mesh_mode_frequency(values: dict) -> float:
+    """Frequency (Hz) of the linearised mode (teeth and clutches engaged) that stores the largest
+    fraction of its strain energy in the mesh: the mesh mode, whatever the clutch stiffness."""
+    m, k, _ = linear_system(values)
+    r1, r2 = values['gear1_base_radius'], values['gear2_base_radius']
+    s = 1.0 / np.sqrt(np.diag(m))                  # M is diagonal
+    w2, q = np.linalg.eigh(k * s[:, None] * s[None, :])
+    best = (-1.0, 0.0)
+    for i in range(len(w2)):
+        if w2[i] <= 1e-9 * w2.max():
+            continue                               # the rigid-body mode
+        phi = q[:, i] * s
+        share = values['mesh_stiffness'] * (r1 * phi[0] - r2 * phi[1]) ** 2 / (phi @ k @ phi)
+        if share > best[0]:
+            best = (share, math.sqrt(w2[i]) / (2 * math.pi))
+    return best[1]
 
 
 def _log_dist(f, lo, hi) -> float:
@@ -351,10 +388,14 @@ def _log_dist(f, lo, hi) -> float:
 
 
 def pick_primary(intervals, fn) -> dict | None:
-    """The interval nearest the linear mesh-mode frequency fn (in log frequency; larger area wins
-    a tie): the overlap band of the primary resonance."""
+    """The overlap band of the primary resonance: of the intervals that end below 1.05 fn (a
+    softening loop lies below the linear mesh-mode frequency fn), the highest; without one, the
+    interval nearest fn in log frequency."""
     if not intervals:
         return None
+    below = [iv for iv in intervals if iv['hi_hz'] <= 1.05 * fn]
+    if below:
+        return max(below, key=lambda iv: iv['hi_hz'])
     return min(intervals, key=lambda iv: (round(_log_dist(fn, iv['lo_hz'], iv['hi_hz']), 9),
                                           -iv['area']))
 
@@ -372,7 +413,7 @@ def edge_jump(jumps, f_edge, ratio, kind=None) -> dict | None:
 def analyse_case(rows: list[dict], values: dict, settings: dict) -> dict:
     """Every number the verdicts use, from one case's rows (as read back from its CSV)."""
     model = GearPair.from_values(values)
-    fn = float(model.natural_frequencies().max())
+    fn = mesh_mode_frequency(model.values)
     y0 = model.static_equilibrium()
     ok = [r for r in rows if r.get('status', 'ok') == 'ok']
     m: dict[str, Any] = {'points': len(rows), 'ok_points': len(ok), 'fn_hz': fn,
@@ -399,16 +440,18 @@ def analyse_case(rows: list[dict], values: dict, settings: dict) -> dict:
             lv = np.log(np.clip(v, 1e-30, None))
             b['roughness'] = float(np.sqrt(np.mean(np.diff(lv, 2) ** 2))) if len(v) > 2 else 0.0
         b['reversals_hz'] = reversals(f, v)
-        b['interior_jumps'] = [j for iv in intervals
-                               for j in interior_jumps(jumps, iv['lo_hz'], iv['hi_hz'])]
+        merged = merge_jumps(jumps)
+        per_iv = [interior_jumps(merged, iv['lo_hz'], iv['hi_hz']) for iv in intervals]
+        b['interior_jumps'] = [j for js in per_iv for j in js]
         if primary:
             lo, hi = primary['lo_hz'], primary['hi_hz']
-            b['band_interior_jumps'] = interior_jumps(jumps, lo, hi)
+            b['band_interior_jumps'] = interior_jumps(merged, lo, hi)
             b['band_reversals_hz'] = reversals(f, v, lo, hi)
         else:
             b['band_interior_jumps'], b['band_reversals_hz'] = [], []
-        b['unsteady'] = bool(b['interior_jumps']) or len(b['reversals_hz']) >= 2
-        b['band_unsteady'] = bool(b['band_interior_jumps']) or len(b['band_reversals_hz']) >= 2
+        b['unsteady'] = any(repeated(js) for js in per_iv) or len(b['reversals_hz']) >= 2
+        b['band_unsteady'] = repeated(b['band_interior_jumps']) or \
+            len(b['band_reversals_hz']) >= 2
         unsteady |= b['unsteady']
         band_unsteady |= b['band_unsteady']
         # contact loss and back-side contact along this branch, in increasing frequency
@@ -702,7 +745,9 @@ def _unsteady_s(ctx, n, band=True):
         b = m['branches'][d]
         j = b['band_interior_jumps'] if band else b['interior_jumps']
         r = b['band_reversals_hz'] if band else b['reversals_hz']
-        parts.append(f'{d}: {len(j)} interior jump(s), {len(r)} reversal(s)')
+        kinds = '+'.join(sorted({x['kind'] for x in j}))
+        parts.append(f'{d}: {len(j)} interior jump(s){f" ({kinds})" if j else ""}, '
+                     f'{len(r)} reversal(s)')
     where = f'band {band_s(m["primary_band_hz"])}' if band else 'whole sweep'
     return f'{n} ({where}) ' + '; '.join(parts)
 
@@ -902,7 +947,10 @@ def c_nc_inertia_shift(ctx):
     parts, res, nums = [], [], {}
     for exc in ('driver', 'load'):
         s = _inertia_series(ctx, 'NC', exc, lambda m: m['primary_band_hz'])
-        parts.append(f'{exc}: ' + ', '.join(f'{_fmt_num(j)}x {band_s(b)}' for j, b in s))
+        others = dict(_inertia_series(ctx, 'NC', exc, lambda m: len(m['intervals']) - 1))
+        parts.append(f'{exc}: ' + ', '.join(
+            f'{_fmt_num(j)}x {band_s(b)}' + (f' (+{others[j]} other interval(s))'
+                                              if others.get(j) else '') for j, b in s))
         lo = [b[0] for _, b in s if b]
         hi = [b[1] for _, b in s if b]
 
@@ -1111,7 +1159,10 @@ def c_nc_b5(ctx):
           f'{", ".join(band_s(r) for r in m["branches"]["down"]["backside_runs_hz"]) or "none"}. '
           f'Hardening loops (up branch higher): '
           f'{", ".join(band_s([i["lo_hz"], i["hi_hz"]]) for i in hard) or "none"}; '
-          f'{len(hard_bs)} of them overlap the back-side contact.')
+          f'{len(hard_bs)} of them overlap the back-side contact. Overlap band '
+          f'{band_s(m["primary_band_hz"])} ({m["primary_kind"]}) against '
+          f'{band_s(m0["primary_band_hz"])} at the nominal b; jumps on the down sweep: '
+          f'{", ".join(jump_s(j) for j in m["branches"]["down"]["jumps"]) or "none"}.')
     v = HOLDS if bs > 0 and hard_bs else PARTLY if bs > 0 or hard else NOT
     return v, ev, {'backside_points': m['backside_points'], 'backside_max_fraction': bs,
                    'hardening_intervals': hard}
@@ -1174,6 +1225,19 @@ def _kc_line(ctx, n, mult):
             f'{m["clutch_in_disengage_events"]} disengagements)'), m['unsteady']
 
 
+def loop_gone(ctx, n, nominal) -> bool:
+    """No multi-valued interval of n overlaps the nominal case's overlap band."""
+    b0 = ctx.m(nominal)['primary_band_hz']
+    return bool(b0) and not any(iv['lo_hz'] <= b0[1] and iv['hi_hz'] >= b0[0]
+                                for iv in ctx.m(n)['intervals'])
+
+
+def _above_threshold(series):
+    """True if the flags are False up to some point and True from there on (at least one True)."""
+    flags = [u for _, u in series]
+    return any(flags) and all(flags[flags.index(True):])
+
+
 def c_kc(ctx):
     parts, series = [], []
     for mult in KC_MULTIPLES:
@@ -1189,35 +1253,48 @@ def c_kc(ctx):
         if not any(flags[:i]) and all(flags[i:]) and any(flags):
             k_star = series[i - 1][0] if i else None
             break
+    gone = [(mult, loop_gone(ctx, kc_case('CB', mult), 'CB_driver')) for mult in KC_MULTIPLES
+            if ctx.has(kc_case('CB', mult))]
     flat = [_fmt_num(mult) + 'x' for mult in KC_MULTIPLES if ctx.has(kc_case('CB', mult))
              and not ctx.m(kc_case('CB', mult))['intervals']]
+    unst = _above_threshold(series)
+    unst_any = any(u for m, u in series if m > 1.0)
+    lost = any(g for m, g in gone if m > 1.0)
     ev = ('CB, driver excitation, clutch stiffness multiples of 15e3 N m/rad (whole sweep): ' +
-          '; '.join(parts) + '. Without any multi-valued interval (no hysteresis, the typical '
-          f'nonlinear behaviour gone): {", ".join(flat) or "none"}. At dt = '
-          f'{ctx.study.values(ctx.name("CB_driver"))["dt"]:g} s the stability check accepts up to '
-          f'about {limit:.3g}x.')
-    if not any(flags):
-        v = NOT
-    elif k_star is not None or (flags and not flags[0] and all(flags[flags.index(True):])):
-        v = HOLDS
-    else:
-        v = PARTLY
-    return v, ev, {'series': series, 'steady_up_to': k_star, 'dt_limit_multiple': limit}
+          '; '.join(parts) + '. The nominal overlap band '
+          f'({band_s(ctx.m("CB_driver")["primary_band_hz"])}) has no loop left at: '
+          f'{", ".join(_fmt_num(m) + "x" for m, g in gone if g) or "none"}; no multi-valued '
+          f'interval at all at: {", ".join(flat) or "none"}. Unsteady from some multiple on: '
+          f'{"yes" if unst else "no"} (anywhere above 1x: {"yes" if unst_any else "no"}); the '
+          f'typical loop lost somewhere above 1x: {"yes" if lost else "no"}. Holds when both '
+          f'happen; partly when one does. At dt = {ctx.study.values(ctx.name("CB_driver"))["dt"]:g} s '
+          f'the stability check accepts up to about {limit:.3g}x.')
+    v = HOLDS if unst and lost else PARTLY if unst_any or lost else NOT
+    return v, ev, {'series': series, 'steady_up_to': k_star, 'loop_gone': gone,
+                   'dt_limit_multiple': limit}
 
 
 def c_kc_cico(ctx):
     parts, res = [], []
-    cb = ctx.m(kc_case('CB', KC_CI_CO))['unsteady'] if ctx.has(kc_case('CB', KC_CI_CO)) else None
+
+    def feats(cfg):
+        hi = kc_case(cfg, KC_CI_CO)
+        return (ctx.m(f'{cfg}_driver')['unsteady'], ctx.m(hi)['unsteady'],
+                loop_gone(ctx, hi, f'{cfg}_driver'))
+
+    def say(cfg, f):
+        return (f'{cfg}: 1x {"unsteady" if f[0] else "steady"}, {_fmt_num(KC_CI_CO)}x '
+                f'{"unsteady" if f[1] else "steady"} with the 1x loop '
+                f'{"gone" if f[2] else "still there"}')
+    cb = feats('CB')
     for cfg in ('CI', 'CO'):
-        lo = ctx.m(f'{cfg}_driver')['unsteady']
-        hi = ctx.m(kc_case(cfg, KC_CI_CO))['unsteady']
+        f = feats(cfg)
         m = ctx.m(kc_case(cfg, KC_CI_CO))
         side = 'in' if cfg == 'CI' else 'out'
-        parts.append(f'{cfg}: 1x {"unsteady" if lo else "steady"}, {_fmt_num(KC_CI_CO)}x '
-                     f'{"unsteady" if hi else "steady"} (clutch disengaged at '
+        parts.append(say(cfg, f) + f' (clutch disengaged at '
                      f'{m[f"clutch_{side}_disengaged_points"]}/{m["ok_points"]} points)')
-        res.append((not lo) and hi == cb)
-    ev = '; '.join(parts) + f'. CB at {_fmt_num(KC_CI_CO)}x: {"unsteady" if cb else "steady"}.'
+        res.append(f == cb)
+    ev = '; '.join(parts) + f'; against {say("CB", cb)}. Similar = the same three findings.'
     return (HOLDS if all(res) else PARTLY if any(res) else NOT), ev, {'match_cb': res}
 
 
@@ -1231,15 +1308,16 @@ def c_zc(ctx):
             continue
         m = ctx.m(n)
         b = m['primary_band_hz']
-        pk = abs(m['peak_odte_m'] - m0['peak_odte_m']) / m0['peak_odte_m']
+        pk = (m['peak_odte_m'] - m0['peak_odte_m']) / m0['peak_odte_m']
         edges = (max(steps_between(b[0], b0[0], ctx.ratio), steps_between(b[1], b0[1], ctx.ratio))
                  if b and b0 else (0 if b == b0 else 10 ** 6))
-        ok.append(pk <= BARELY_PEAK and edges <= BARELY_EDGES)
+        ok.append(abs(pk) <= BARELY_PEAK and edges <= BARELY_EDGES and
+                  m['unsteady'] == m0['unsteady'])
         parts.append(f'ζc = {_fmt_num(z)}: peak {um(m["peak_odte_m"])} ({100 * pk:+.1f} %), band '
-                     f'{band_s(b)}')
+                     f'{band_s(b)}, {"UNSTEADY" if m["unsteady"] else "steady"}')
     ev = ('CB, driver excitation — ' + '; '.join(parts) + f'. "Little effect" means peak within '
-          f'{100 * BARELY_PEAK:.0f} % and band edges within {BARELY_EDGES} grid steps of ζc = '
-          f'{ZETA_C_NOM:g}: true for {sum(ok)} of {len(ok)} values.')
+          f'{100 * BARELY_PEAK:.0f} %, band edges within {BARELY_EDGES} grid steps and the same '
+          f'steadiness as at ζc = {ZETA_C_NOM:g}: true for {sum(ok)} of {len(ok)} values.')
     return (HOLDS if all(ok) else PARTLY if sum(ok) * 2 >= len(ok) else NOT), ev, {'ok': ok}
 
 
@@ -1413,8 +1491,9 @@ CLAIMS = [
           'stiffness below it.', ('CB_driver', kc_case('CB', 1000.0)), c_kc,
           'CB unsteady above a clutch stiffness'),
     Claim('C30', 'Fig 12', 'The clutch-stiffness trends are similar under CI and CO.',
-          ('CI_driver', 'CO_driver', kc_case('CI', KC_CI_CO), kc_case('CO', KC_CI_CO),
-           kc_case('CB', KC_CI_CO)), c_kc_cico, 'Kc trends same in CI, CO'),
+          ('CI_driver', 'CO_driver', 'CB_driver', kc_case('CI', KC_CI_CO),
+           kc_case('CO', KC_CI_CO), kc_case('CB', KC_CI_CO)), c_kc_cico,
+          'Kc trends same in CI, CO'),
     Claim('C31', 'Fig 13', 'CB: no dominant difference among clutch damping ratios; the DTE '
           'depends little on the clutch damping.',
           ('CB_driver',) + tuple(zc_case(z) for z in ZETA_C),
@@ -1636,7 +1715,7 @@ def make_figures(study: Study, figs: list[str]) -> dict[str, str]:
     def save(fig, key, title):
         fig.suptitle(f'{key.replace("fig", "Fig. ").replace("Fig. 0", "Fig. ")}: {title}  [{sfx}]',
                      fontsize=10)
-        fig.tight_layout()
+        fig.tight_layout(rect=(0, 0, 1, 1 - 0.4 / fig.get_figheight()))
         path = study.out / f'{key}.png'
         fig.savefig(path, dpi=110)
         plt.close(fig)
@@ -1737,16 +1816,18 @@ def make_figures(study: Study, figs: list[str]) -> dict[str, str]:
                         [f'ζc = {_fmt_num(z)}' for z in ZETA_C], 'CB, driver excitation')
             save(fig, key, title)
         elif key == 'alt':
-            fig, ax = plt.subplots(len(READINGS), 3, figsize=(16, 3.6 * len(READINGS)))
+            ncol = max(len(rd.subs) for rd in READINGS)
+            fig, ax = plt.subplots(len(READINGS), ncol, figsize=(5.4 * ncol, 3.6 * len(READINGS)),
+                                   squeeze=False)
             for i, rd in enumerate(READINGS):
-                for j, base in enumerate(('NC_none', 'NC_driver', 'CB_driver') if rd.key != 'amp6um'
-                                         else ('NC_driver', 'NC_load', 'CB_driver')):
+                for j in range(ncol):
                     a = ax[i, j]
-                    alt = rd.subs.get(base)
-                    _odte_panel(a, study, [base] + ([alt] if alt else []),
-                                [f'{base} (default)'] + ([rd.title] if alt else []),
-                                f'{base}: {rd.title}' if alt
-                                else f'{base}: not run for this reading')
+                    if j >= len(rd.subs):
+                        a.axis('off')
+                        continue
+                    base, alt = list(rd.subs.items())[j]
+                    _odte_panel(a, study, [base, alt], [f'{base} (default)', rd.title],
+                                f'{base}: {rd.title}')
             save(fig, key, title)
     return out
 
@@ -1818,20 +1899,25 @@ def render_markdown(study: Study, claims: list[dict], info: dict) -> str:
              f'than ×{JUMP_RATIO:g} (`analysis.find_jumps`).')
     L.append(f'* **Multi-valued intervals**: contiguous runs of grid frequencies where the up and '
              f'down ODTE differ by more than {100 * BAND_TOLERANCE:.0f} % of the smaller, runs one '
-             'agreeing point apart merged. The **overlap band** of a case is its interval '
-             'nearest (in log frequency) the linear mesh-mode frequency fn of that configuration '
-             '(`GearPair.natural_frequencies`); all intervals are in `results.json`. An interval '
-             'is *softening* when the down sweep is the higher one in it (mean ln(up/down) < 0), '
-             '*hardening* otherwise.')
-    L.append(f'* **Unsteady / repeated jumps**: a steady hysteresis loop jumps only at its edges '
-             f'(one jump per sweep direction, one end of it outside the interval). A sweep '
-             f'direction is *unsteady over the band* when it has a jump with both ends inside the '
-             f'overlap band (an *interior jump*), or at least two *reversals* inside it: a point '
-             f'whose ODTE is ×{REVERSAL_RATIO:g} above, or ÷{REVERSAL_RATIO:g} below, both '
-             f'neighbours. *Unsteady over the whole sweep* (used for the clutch stiffness) is the '
-             f'same with every multi-valued interval and the whole sweep. A case is unsteady when '
-             f'either direction is. The point-to-point roughness (RMS of the second difference of '
-             f'ln ODTE) is quoted beside it.')
+             'agreeing point apart merged. The **overlap band** of a case is the interval of '
+             'its primary resonance: of the intervals that end below 1.05 fn, the highest '
+             '(a softening loop lies below fn), else the interval nearest fn; fn is the '
+             'frequency of the linearised mode (teeth and clutches engaged) with the largest '
+             'share of its strain energy in the mesh. All intervals are in `results.json`. An '
+             'interval is *softening* when the down sweep is the higher one in it (mean '
+             'ln(up/down) < 0), *hardening* otherwise.')
+    L.append(f'* **Unsteady / repeated jumps**: a steady hysteresis loop jumps only at its edges, '
+             f'once per sweep direction, with one end of the jump outside the interval (jumps of '
+             f'one kind on consecutive grid steps count as one). An *interior jump* has both ends '
+             f'inside. A sweep direction is *unsteady over the band* when, inside the overlap '
+             f'band, it has interior jumps of both kinds (up and back down, or down and back up: '
+             f'a repeated jump), or at least two *reversals*: points whose ODTE is '
+             f'×{REVERSAL_RATIO:g} above, or ÷{REVERSAL_RATIO:g} below, both neighbours. A single '
+             f'interior jump is a nested loop and not counted. *Unsteady over the whole sweep* '
+             f'(used for the clutch stiffness and damping) applies the jump test in every '
+             f'multi-valued interval and counts reversals over the whole sweep. A case is '
+             f'unsteady when either direction is. The point-to-point roughness (RMS of the second '
+             f'difference of ln ODTE) is quoted beside it.')
     L.append(f'* **"Over the entire range" / "lower"**: the fraction of grid points, both sweep '
              f'directions, where one case\'s ODTE is below the other\'s at the same frequency and '
              f'direction; holds at ≥ {100 * ENTIRE_RANGE:.0f} %, does not hold below 50 % in '

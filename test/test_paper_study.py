@@ -162,8 +162,23 @@ def test_a_softening_loop_is_steady_and_a_chattering_one_is_not():
     iv = ps.multivalued_intervals(rows)
     fc, vc = np.array(f), np.array(chatter)
     inner = ps.interior_jumps(ps.find_jumps(fc, vc), iv[0]['lo_hz'], iv[0]['hi_hz'])
-    assert len(inner) == 2 and {j['kind'] for j in inner} == {'up', 'down'}
+    assert len(inner) == 2 and ps.repeated(inner)
     assert ps.reversals(fc, vc) == [pytest.approx(f[4])]
+    # a single jump inside a loop is a nested loop's edge, not a repeated jump
+    nested = base[:4] + [2.5, 2.4, 2.3] + base[7:]
+    fn_, vn = np.array(f), np.array(nested)
+    inner = ps.interior_jumps(ps.merge_jumps(ps.find_jumps(fn_, vn)), f[3], f[6])
+    assert len(inner) == 1 and not ps.repeated(inner)
+
+
+def test_a_drop_spread_over_two_grid_steps_is_one_jump():
+    f = np.array([1000.0, 1010.0, 1020.1, 1030.3])
+    v = np.array([3.0, 1.8, 1.0, 1.0])
+    jumps = ps.find_jumps(f, v)
+    assert len(jumps) == 2
+    merged = ps.merge_jumps(jumps)
+    assert len(merged) == 1 and merged[0]['from_hz'] == 1000.0 and merged[0]['to_hz'] == 1020.1
+    assert merged[0]['ratio'] == pytest.approx(1.0 / 3.0)
 
 
 def test_the_nc_excitation_reading_is_the_inertia_ratio():
