@@ -608,3 +608,13 @@ def test_presets_load_as_params_files_and_say_what_they_name(rclpy_context, tmp_
                 assert len(c.plan(50)) == 324
         finally:
             node.destroy_node()
+
+
+def test_rpm_speeds_become_mesh_frequencies_with_the_sims_teeth(tmp_path):
+    from gear_rig_sim.sweep_node import make_config, PARAMETERS
+    values = {k: v[0] for k, v in PARAMETERS.items()}
+    values.update(output_dir=str(tmp_path), f_start=2400.0, f_stop=3600.0, ratio=1.5,
+                  speed_unit='rpm', direction='up')
+    cfg = make_config(values.__getitem__)
+    assert cfg.plan(50) == [('up', 2000.0), ('up', 3000.0)]      # 2400 rpm x 50 teeth / 60
+    assert cfg.plan(25) == [('up', 1000.0), ('up', 1500.0)]
