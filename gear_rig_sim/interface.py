@@ -46,6 +46,8 @@ SRV_PAUSE = '~/pause'
 SRV_PLAY = '~/play'
 SRV_STEP = '~/step'
 SRV_RESET = '~/reset'
+#: The ~/reset answer: clients read the tick and epoch of the reset from it.
+RESET_MESSAGE = 'reset to static equilibrium at tick {tick} (epoch {epoch})'
 
 # --- dte_batch header, float64 values before the samples ---
 H_SEQUENCE = 0            # tick sequence number, +1 per batch, never reset

@@ -540,7 +540,7 @@ class SimNode(Node):
         self._publish_clock()
         self._publish_diagnostics()
         response.success = True
-        response.message = f'reset to static equilibrium at tick {self._tick} (epoch {self._epoch})'
+        response.message = I.RESET_MESSAGE.format(tick=self._tick, epoch=self._epoch)
         return response
 
 

@@ -96,3 +96,19 @@ def dp5_step(f, t, y, h):
         yi = y + h * sum((a * k for a, k in zip(DP_A[i], ks)), np.zeros_like(y))
         ks.append(f(t + DP_C[i] * h, yi))
     return y + h * sum(b * k for b, k in zip(DP_B, ks))
+
+
+def dte_stats(dte, dte_before, half_backlash):
+    """Window statistics of DTE samples by plain numpy formulas (eq. 8 and the rest)."""
+    dte = np.asarray(dte, dtype=float)
+    diffs = np.diff(dte, prepend=dte_before)
+    return {
+        'steps': int(dte.size),
+        'odte_m': float(np.sqrt(np.mean(diffs * diffs))),
+        'dte_rms_m': float(np.std(dte)),
+        'dte_mean_m': float(np.mean(dte)),
+        'dte_min_m': float(dte.min()),
+        'dte_max_m': float(dte.max()),
+        'backside_contact_fraction': float(np.mean(dte < -half_backlash)),
+        'separation_fraction': float(np.mean(np.abs(dte) <= half_backlash)),
+    }

@@ -7,11 +7,11 @@ import pytest
 from gear_rig_sim.model import GearPair, ParameterError
 from gear_rig_sim.model import kernel as K
 from gear_rig_sim.model.gear_pair import stiffness_harmonics, stiffness_wave
-from gear_rig_sim.model.metrics import dte_stats, from_accumulator, new_accumulator
+from gear_rig_sim.model.metrics import from_accumulator, new_accumulator
 from gear_rig_sim.model.params import validate
 from gear_rig_sim.model.sweep import Rig, SweepSpec, frequency_grid, run_sweep
 
-from reference_model import Reference, dp5_step
+from reference_model import Reference, dp5_step, dte_stats
 
 LINEAR = dict(mesh_stiffness_harmonics=0, backlash=0.0)
 

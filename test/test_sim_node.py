@@ -5,11 +5,12 @@ import numpy as np
 import pytest
 
 from helpers import spin_until
+from reference_model import dte_stats
 
 from gear_rig_sim import interface as I
 from gear_rig_sim.model import GearPair
 from gear_rig_sim.model import kernel as K
-from gear_rig_sim.model.metrics import dte_stats, from_accumulator, new_accumulator
+from gear_rig_sim.model.metrics import from_accumulator, new_accumulator
 from gear_rig_sim.model.params import PARAMETERS, describe
 from gear_rig_sim.model.sweep import Rig
 

@@ -66,36 +66,14 @@ def from_accumulator(acc: np.ndarray) -> WindowStats:
     )
 
 
-def dte_stats(dte: np.ndarray, dte_before: float, half_backlash: float) -> dict:
-    """The DTE part of :class:`WindowStats` from full-rate samples (for stream consumers).
-
-    ``dte_before`` is the DTE at the window's start, so that ``len(dte)`` differences enter ODTE
-    exactly as in the kernel.
-    """
-    dte = np.asarray(dte, dtype=float)
-    if dte.size == 0:
-        raise ValueError('empty window: no DTE samples')
-    diffs = np.diff(dte, prepend=dte_before)
-    return {
-        'steps': int(dte.size),
-        'odte_m': float(np.sqrt(np.mean(diffs * diffs))),
-        'dte_rms_m': float(np.std(dte)),
-        'dte_mean_m': float(np.mean(dte)),
-        'dte_min_m': float(dte.min()),
-        'dte_max_m': float(dte.max()),
-        'backside_contact_fraction': float(np.mean(dte < -half_backlash)),
-        'separation_fraction': float(np.mean(np.abs(dte) <= half_backlash)),
-    }
-
-
 def accumulate_samples(dte: np.ndarray, dte_before: float, half_backlash: float,
                        acc: np.ndarray | None = None) -> np.ndarray:
     """The DTE part of the kernel's accumulator rebuilt from full-rate samples, bit for bit.
 
     ``kernel.advance`` adds each step's terms to running sums in step order; ``np.cumsum`` adds
     in the same order from the same start (0.0), so the sums and hence ``from_accumulator``'s
-    ODTE, RMS and mean equal the kernel's exactly. (:func:`dte_stats` is close but not exact:
-    ``np.mean`` sums pairwise and ``np.std`` is two-pass.) ``dte_before`` is the DTE at the
+    ODTE, RMS and mean equal the kernel's exactly (``np.mean`` would sum pairwise and differ in
+    the last bits). ``dte_before`` is the DTE at the
     window's start, the kernel's ``A_REF`` and first ``A_LAST_DTE``. Only the DTE entries are
     filled: the clutch counters and theta sums come from elsewhere (the dte_batch header).
     """
