@@ -96,6 +96,30 @@ def clutch_torque(rel, rel_rate, kc, cc, clamp):
 
 
 @njit(cache=True, inline='always')
+def mesh_force(q1, q2, w1, w2, k, p):
+    """Eq. (5) and the mesh force: ``(dte, dte_rate, beta, contact, force)``.
+
+    ``contact`` is 1 on the drive side, -1 on the back side, 0 with the teeth apart.
+    """
+    b = p[P_HALF_B]
+    dte = p[P_R1] * q1 - p[P_R2] * q2
+    ddte = p[P_R1] * w1 - p[P_R2] * w2
+    if dte > b:
+        beta = dte - b
+        contact = 1.0
+        force = k * beta + p[P_C] * ddte
+    elif dte < -b:
+        beta = dte + b
+        contact = -1.0
+        force = k * beta + p[P_C] * ddte
+    else:
+        beta = 0.0
+        contact = 0.0
+        force = p[P_C] * ddte if p[P_DAMP_GAP] > 0.5 else 0.0
+    return dte, ddte, beta, contact, force
+
+
+@njit(cache=True, inline='always')
 def rhs(q1, q2, qo, w1, w2, wo, cm, sm, ce, se, w_exc, p):
     """Time derivative of the state.
 
@@ -104,21 +128,7 @@ def rhs(q1, q2, qo, w1, w2, wo, cm, sm, ce, se, w_exc, p):
     """
     r1 = p[P_R1]
     r2 = p[P_R2]
-    b = p[P_HALF_B]
-    dte = r1 * q1 - r2 * q2
-    ddte = r1 * w1 - r2 * w2
-    if dte > b:
-        beta = dte - b
-        touching = True
-    elif dte < -b:
-        beta = dte + b
-        touching = True
-    else:
-        beta = 0.0
-        touching = False
-    force = stiffness_at(cm, sm, p) * beta
-    if touching or p[P_DAMP_GAP] > 0.5:
-        force += p[P_C] * ddte
+    _, _, _, _, force = mesh_force(q1, q2, w1, w2, stiffness_at(cm, sm, p), p)
     ripple = w_exc * w_exc * se        # a free inertia moved by Theta*sin needs -J*Theta*ripple
 
     clamp = p[P_CLAMP] > 0.5
@@ -377,24 +387,9 @@ def observe(y, clock, p, out):
     q1, q2, qo, w1, w2, wo = y[0], y[1], y[2], y[3], y[4], y[5]
     phase = clock[C_PHASE]
     fm = clock[C_FM]
-    r1 = p[P_R1]
     r2 = p[P_R2]
-    b = p[P_HALF_B]
-    dte = r1 * q1 - r2 * q2
-    ddte = r1 * w1 - r2 * w2
-    if dte > b:
-        beta = dte - b
-        contact = 1.0
-    elif dte < -b:
-        beta = dte + b
-        contact = -1.0
-    else:
-        beta = 0.0
-        contact = 0.0
     k = mesh_stiffness(phase, p)
-    force = k * beta
-    if contact != 0.0 or p[P_DAMP_GAP] > 0.5:
-        force += p[P_C] * ddte
+    dte, ddte, beta, contact, force = mesh_force(q1, q2, w1, w2, k, p)
     w_exc = p[P_ORDER] * TWO_PI * fm / p[P_TEETH]
     phi = excitation_angle(phase, p)
     ripple = w_exc * w_exc * math.sin(phi)
