@@ -21,6 +21,9 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <!-- launch/rig_sweep.launch.py (on a real ROS install; the demo does without) -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
 
   <!-- Python libraries with Debian/rosdep keys. -->
   <exec_depend>python3-numpy</exec_depend>
