@@ -19,7 +19,8 @@ Log time is sim time (docs/recording.md):
 
 Drops: the ``dte_batch`` header carries a sequence number (+1 per tick); a jump is a gap and its
 size is counted as dropped batches. DDS's own lost-sample events, and gaps in the DDS publication
-sequence numbers on topics that have exactly one publisher, count too. Drops are published on
+sequence numbers on topics that have exactly one publisher, count too; a topic's drops are the
+largest of these counts (they can see the same loss twice). Drops are published on
 ``/diagnostics`` and written to ``summary.json`` on close.
 """
 from __future__ import annotations
@@ -176,7 +177,8 @@ class TopicState:
 
     @property
     def drops(self) -> int:
-        return self.seq_dropped + self.dds_lost + self.dds_gaps
+        # three independent counts of the same losses: the largest is the best lower bound
+        return max(self.seq_dropped, self.dds_lost, self.dds_gaps)
 
     def as_dict(self) -> dict:
         d = {'type': self.type, 'messages': self.count, 'bytes': self.bytes,
