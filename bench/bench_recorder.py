@@ -119,7 +119,19 @@ def bench_callback_path(n: int) -> dict:
     return {'messages': n, 'wall_s': wall, 'msg_per_s': n / wall}
 
 
-def bench_end_to_end(seconds: float, env: dict, keep: str | None = None) -> dict:
+def rss_mb(pid: int, field: str = 'VmRSS') -> float | None:
+    try:
+        with open(f'/proc/{pid}/status') as f:
+            for line in f:
+                if line.startswith(field):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return None
+
+
+def bench_end_to_end(seconds: float, env: dict, keep: str | None = None,
+                     real_time_factor: float = 0.0, rss_every: float = 5.0) -> dict:
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -138,11 +150,14 @@ def bench_end_to_end(seconds: float, env: dict, keep: str | None = None) -> dict
         [str(installed_executable('recorder_node')), '--ros-args', '-p', f'output:={out}',
          '-p', 'diagnostics_period:=0.5'], env=env, stdout=rec_log, stderr=subprocess.STDOUT)
     sim = subprocess.Popen(
-        [str(installed_executable('sim_node')), '--ros-args', '-p', 'real_time_factor:=0.0',
+        [str(installed_executable('sim_node')), '--ros-args',
+         '-p', f'real_time_factor:={real_time_factor}',
          '-p', 'paused:=true', '-p', 'clutch_config:=CB', '-p', 'excitation:=driver',
          '-p', 'diagnostics_period:=0.5'], env=env, stdout=sim_log, stderr=subprocess.STDOUT)
+    from rclpy.signals import SignalHandlerOptions
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
+    # Python's own SIGINT handling, so Ctrl-C reaches the finally below and stops the children
+    rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('bench_client', context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
@@ -169,9 +184,15 @@ def bench_end_to_end(seconds: float, env: dict, keep: str | None = None) -> dict
             raise RuntimeError('could not unpause the sim')
         print('  recorder subscribed; sim running', flush=True)
         t0 = time.monotonic()
-        rss = []
+        rss_samples = []              # (wall s, recorder RSS MB, messages recorded)
+        next_rss = t0
         while time.monotonic() - t0 < seconds:
             ex.spin_once(timeout_sec=0.1)
+            now = time.monotonic()
+            if now >= next_rss:
+                rss_samples.append((round(now - t0, 1), rss_mb(recorder.pid),
+                                    int(status.get('messages', 0))))
+                next_rss += rss_every
         fut = params.set_parameters([Parameter('paused', value=True)])
         if not spin_until(ex, fut.done, 30.0) or not fut.result().results[0].successful:
             raise RuntimeError('could not pause the sim')
@@ -188,13 +209,7 @@ def bench_end_to_end(seconds: float, env: dict, keep: str | None = None) -> dict
                     if k.startswith('messages /') and k != 'messages /diagnostics')
             still = still + 1 if n == last else 0
             last = n
-        try:
-            with open(f'/proc/{recorder.pid}/status') as f:
-                for line in f:
-                    if line.startswith('VmHWM'):
-                        rss.append(int(line.split()[1]) / 1024)
-        except OSError:
-            pass
+        peak = rss_mb(recorder.pid, 'VmHWM')
         print(f'  recorder caught up {time.monotonic() - catch_up:.1f} s after the pause',
               flush=True)
         recorder.send_signal(signal.SIGINT)
@@ -218,8 +233,10 @@ def bench_end_to_end(seconds: float, env: dict, keep: str | None = None) -> dict
             'drops_per_topic': {k: {'dropped': v['dropped'], 'dds_lost': v['dds_lost'],
                                     'dds_sequence_gaps': v['dds_sequence_gaps']}
                                 for k, v in summary['topics'].items() if v['dropped']},
-            'recorder_peak_rss_MB': rss[0] if rss else None,
+            'recorder_peak_rss_MB': peak,
+            'rss_samples': rss_samples,
             'log_time_clamped': summary['log_time_clamped'],
+            'real_time_factor_set': real_time_factor,
         }
     finally:
         for p in (sim, recorder):

@@ -14,8 +14,10 @@ Log time is sim time (docs/recording.md):
    unless that is more than ``stamp_tolerance`` s ahead of the recorder's sim time (a wall-clock
    stamp from a node without ``use_sim_time``); then the recorder's sim time.
 4. Everything else (sweep results, ...): the recorder's sim time (the latest of 1 and 2).
-5. Finally the log time is clamped to be non-decreasing, so the file is always in log-time
-   order. The message's own time (before clamping) is its MCAP ``publish_time``.
+5. Messages wait ``reorder_window`` in a reorder buffer and for the sim-time watermark (see
+   :meth:`RecorderNode._enqueue`), so they are written in time order with their stamps intact;
+   one that still comes too late is clamped to the last written time, so the file is always in
+   log-time order. The message's own time (before clamping) is its MCAP ``publish_time``.
 
 Drops: the ``dte_batch`` header carries a sequence number (+1 per tick); a jump is a gap and its
 size is counted as dropped batches. DDS's own lost-sample events, and gaps in the DDS publication
@@ -65,7 +67,8 @@ LOG_TIME_RULE = (
     'log time = sim time: /clock and Header-stamped rig topics use their stamp; dte_batch the '
     'time of its last sample; other Header/Time-stamped topics their stamp unless it is more '
     'than stamp_tolerance ahead of the latest sim time; everything else the latest sim time; '
-    'then clamped to be non-decreasing. publish_time = the unclamped time.')
+    'put in order by a reorder buffer (reorder_window, sim-time watermark), a late message '
+    'clamped to be non-decreasing. publish_time = the unclamped time. See docs/recording.md.')
 
 
 def import_message_type(type_name: str):
@@ -148,8 +151,8 @@ PARAMETERS = (
         'Warn about a requested topic that has no publisher after this long [s]',
         ParameterType.PARAMETER_DOUBLE, floating=(0.0, 3600.0))),
     ('reorder_window', 0.5, _descriptor(
-        'Longest wall time a message is held to put topics into log-time order [s]; a message '
-        'arriving later than this behind its time is clamped (see docs/recording.md)',
+        'Wall time every message is held to put the topics into log-time order [s]; a message '
+        'arriving later than this behind newer ones is clamped (see docs/recording.md)',
         ParameterType.PARAMETER_DOUBLE, floating=(0.0, 60.0))),
     ('stamp_tolerance', 1.0, _descriptor(
         'A stamp on a non-rig topic more than this far ahead of the sim time is not sim time '
@@ -438,13 +441,15 @@ class RecorderNode(Node):
     def _enqueue(self, index, t, data, pub_seq, trusted):
         """Hold a message in the reorder buffer; write out what is safe to write.
 
-        Each topic arrives in order, but the executor interleaves topics arbitrarily. The
-        watermark is the lowest latest-time over the sim-time streams (the trusted topics,
-        each registered when subscribed); a message at or below it can be written, since no
-        stream will deliver anything earlier. If the stream holding the watermark back has been
-        silent for ``reorder_window`` (sim paused, publisher gone), messages that waited that
-        long are written anyway. So the file is in log-time order without rewriting stamps;
-        clamping (rule 5) only touches a message that arrives after a later one was written.
+        Each topic arrives in order, but the executor interleaves topics arbitrarily, and a
+        node such as the sweep publishes results stamped a little in the sim's past. Every
+        message therefore waits ``reorder_window`` (wall time) in a heap ordered by its time,
+        and then until the watermark, the lowest latest-time over the sim-time streams (the
+        trusted topics, each registered when subscribed), has reached it: no stream will then
+        deliver anything earlier. If the stream holding the watermark back has itself been
+        silent for ``reorder_window`` (sim paused, publisher gone), the wait for it is skipped.
+        So the file is in log-time order without rewriting stamps; clamping (rule 5) only
+        touches a message that arrives more than ``reorder_window`` after later ones.
         """
         now = time.monotonic()
         if self._first_wall is None:
@@ -470,8 +475,8 @@ class RecorderNode(Node):
         limit = MAX_BUFFERED
         while heap:
             item = heap[0]
-            if not (everything or item[0] <= watermark or (stalled and item[5] <= horizon)
-                    or len(heap) > limit):
+            if not (everything or len(heap) > limit
+                    or (item[5] <= horizon and (item[0] <= watermark or stalled))):
                 break
             heapq.heappop(heap)
             t = item[0]

@@ -656,3 +656,10 @@ def test_rerun_mcap_convert_of_a_recorded_bag_plots_with_names_on_a_duration_tim
     assert names['/joint_states/position'] == list(I.JOINT_NAMES)
     assert names['/mesh_state/position'] == list(I.MESH_NAMES)
     assert names['/clutch_engaged/position'] == ['clutch_in', 'clutch_out']
+
+
+def test_docs_list_every_recorder_parameter():
+    from gear_rig_sim.recorder_node import PARAMETERS
+    doc = (Path(__file__).resolve().parents[1] / 'docs' / 'recording.md').read_text()
+    missing = [name for name, _, _ in PARAMETERS if f'| `{name}` |' not in doc]
+    assert not missing, f'docs/recording.md does not document {missing}'
