@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from .model.analysis import summarize
+from .model.analysis import format_bands, summarize
 from .model.params import MODEL_PARAMETERS, BY_NAME, ParameterError, parse_assignment
 from .model.sweep import DIRECTIONS, SweepSpec, run_many, run_sweep, sweep_plan, write_csv
 
@@ -299,11 +299,10 @@ def _write(job: _Job, rows: list[dict], argv: Sequence[str], wall: float) -> dic
 def _report(job: _Job, rows: list[dict], summary: dict, err) -> None:
     who = f'{PROG}: {job.name}: ' if job.name else f'{PROG}: '
     jumps = ', '.join(f'{d} {len(j)}' for d, j in summary['jumps'].items()) or 'none'
-    band = summary['multivalued_band_hz']
-    band = f'{band[0]:.0f}-{band[1]:.0f} Hz' if band else 'none'
+    band = format_bands(summary)
     err.write(f'{who}wrote {summary["rows"]} rows to {job.csv_path} and the summary to '
               f'{job.json_path} ({summary["wall_time_s"]:.1f} s; jumps: {jumps}; '
-              f'multi-valued band: {band})\n')
+              f'multi-valued bands: {band})\n')
     for r in rows:
         if r.get('status', 'ok') != 'ok':
             err.write(f'{who}sweep stopped by a numerical fault at {r["mesh_frequency_hz"]:.1f} Hz '

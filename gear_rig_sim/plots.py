@@ -23,9 +23,9 @@ def plot_odte(rows, summary, path, title='ODTE against mesh frequency', ax=None,
             ax.annotate('', xy=(j['to_hz'], j['odte_after_m'] * 1e6),
                         xytext=(j['from_hz'], j['odte_before_m'] * 1e6),
                         arrowprops=dict(arrowstyle='->', color=styles[d]['color'], lw=1.5))
-    band = (summary or {}).get('multivalued_band_hz')
-    if band:
-        ax.axvspan(band[0], band[1], color='0.9', zorder=0, label='up and down differ')
+    bands = (summary or {}).get('multivalued_bands_hz') or []
+    for i, (lo, hi) in enumerate(bands):
+        ax.axvspan(lo, hi, color='0.9', zorder=0, label='up and down differ' if i == 0 else None)
     ax.set_xlabel('mesh frequency [Hz]')
     ax.set_ylabel('ODTE [µm]')
     ax.set_title(title)

@@ -82,7 +82,7 @@ from std_srvs.srv import Trigger
 
 from . import interface as I
 from .model import kernel as K
-from .model.analysis import summarize
+from .model.analysis import format_bands, summarize
 from .model.metrics import accumulate_samples, from_accumulator
 from .model.params import (BY_NAME, CLUTCH_CONFIGS, EXCITATIONS, MODEL_PARAMETERS,
                            ParameterError, parse_assignment)
@@ -1271,10 +1271,9 @@ class SweepNode(Node):
             self._pub_summary.publish(String(data=text))
             self._publish_diagnostics(len(rows), len(self._plan))
         jumps = ', '.join(f'{d} {len(j)}' for d, j in summary['jumps'].items()) or 'none'
-        band = summary['multivalued_band_hz']
         text = (f'sweep {outcome}: {len(rows)}/{len(self._plan)} points in {wall:.1f} s wall '
-                f'({cfg.csv_path}, {cfg.json_path}); jumps: {jumps}; multi-valued band: '
-                + (f'{band[0]:.1f}-{band[1]:.1f} Hz' if band else 'none'))
+                f'({cfg.csv_path}, {cfg.json_path}); jumps: {jumps}; multi-valued bands: '
+                + format_bands(summary))
         # (rclpy refuses two severities from one call site)
         if outcome == 'done':
             self.get_logger().info(text)

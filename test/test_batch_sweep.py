@@ -235,3 +235,17 @@ def test_numerical_fault_ends_the_sweep_writes_rows_so_far_and_exits_1(nc_sweep,
     assert math.isnan(got[-1]['odte_m'])
     assert json.loads(out.with_suffix('.json').read_text())['faults'] == [got[-1]['status']]
     assert 'numerical fault' in capsys.readouterr().err
+
+
+def test_separate_multivalued_bands_are_not_merged():
+    from gear_rig_sim.model.analysis import multivalued_bands, summarize
+    rows = []
+    odte_up = [1, 1, 1, 1, 1, 1]
+    odte_down = [3, 1, 1, 3, 3, 1]          # differs at 100 Hz and at 400-500 Hz
+    for d, vals in (('up', odte_up), ('down', odte_down)):
+        for f, v in zip((100, 200, 300, 400, 500, 600), vals):
+            rows.append({'direction': d, 'mesh_frequency_hz': float(f), 'odte_m': float(v)})
+    assert multivalued_bands(rows) == [[100.0, 100.0], [400.0, 500.0]]
+    s = summarize(rows)
+    assert s['multivalued_band_hz'] == [100.0, 500.0]
+    assert s['multivalued_bands_hz'] == [[100.0, 100.0], [400.0, 500.0]]

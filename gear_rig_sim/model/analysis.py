@@ -31,24 +31,32 @@ def find_jumps(freqs, values, ratio=JUMP_RATIO):
     return jumps
 
 
-def multivalued_band(rows, tolerance=BAND_TOLERANCE, key='odte_m'):
-    """Where the up and down branches differ by more than ``tolerance`` (relative): [lo, hi] Hz."""
+def multivalued_bands(rows, tolerance=BAND_TOLERANCE, key='odte_m'):
+    """Contiguous runs of grid points where the up and down branches differ by more than
+    ``tolerance`` (relative to the smaller): a list of [lo, hi] in Hz, lowest first."""
     fu, vu = branch(rows, 'up', key)
     fd, vd = branch(rows, 'down', key)
-    if len(fu) == 0 or len(fd) == 0:
-        return None
     down = {round(f, 6): v for f, v in zip(fd, vd)}
-    differing = []
-    for f, v in zip(fu, vu):
+    bands, current = [], None
+    for f, v in sorted(zip(fu, vu)):
         w = down.get(round(f, 6))
         if w is None:
             continue
         lo = min(v, w)
         if lo > 0 and abs(v - w) / lo > tolerance:
-            differing.append(f)
-    if not differing:
-        return None
-    return [float(min(differing)), float(max(differing))]
+            current = [float(f), float(f)] if current is None else [current[0], float(f)]
+        elif current is not None:
+            bands.append(current)
+            current = None
+    if current is not None:
+        bands.append(current)
+    return bands
+
+
+def multivalued_band(rows, tolerance=BAND_TOLERANCE, key='odte_m'):
+    """The envelope [lowest, highest] Hz of :func:`multivalued_bands`, or None."""
+    bands = multivalued_bands(rows, tolerance, key)
+    return [bands[0][0], bands[-1][1]] if bands else None
 
 
 def summarize(rows, jump_ratio=JUMP_RATIO, band_tolerance=BAND_TOLERANCE) -> dict:
@@ -62,6 +70,13 @@ def summarize(rows, jump_ratio=JUMP_RATIO, band_tolerance=BAND_TOLERANCE) -> dic
         out['jumps'][d] = find_jumps(f, v, jump_ratio)
         i = int(np.argmax(v))
         out['peaks'][d] = {'mesh_frequency_hz': float(f[i]), 'odte_m': float(v[i])}
+    out['multivalued_bands_hz'] = multivalued_bands(rows, band_tolerance)
     out['multivalued_band_hz'] = multivalued_band(rows, band_tolerance)
     out['faults'] = [r['status'] for r in rows if r.get('status', 'ok') != 'ok']
     return out
+
+
+def format_bands(summary) -> str:
+    """The multi-valued bands of a summary as text, e.g. ``1030-1149, 1270-2217 Hz``."""
+    bands = summary.get('multivalued_bands_hz') or []
+    return ', '.join(f'{lo:.0f}-{hi:.0f}' for lo, hi in bands) + ' Hz' if bands else 'none'
