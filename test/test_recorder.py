@@ -5,11 +5,9 @@ keeps what was published, and the recorder, on one executor. Cross-process: the 
 recorder_node under SIGINT / SIGTERM / SIGKILL, fed from this process.
 """
 import json
-import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -469,11 +467,13 @@ def fake_rig(rclpy_context):
     rig.destroy()
 
 
-@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
-def test_signal_closes_the_bag_cleanly_with_index_and_summary(fake_rig, ros_env, tmp_path, signum):
+@pytest.mark.parametrize('signum,split', [(signal.SIGINT, True), (signal.SIGTERM, False)])
+def test_signal_closes_the_bag_cleanly_with_index_and_summary(fake_rig, ros_env, tmp_path, signum,
+                                                              split):
     from mcap.reader import make_reader
     out = tmp_path / 'bag'
-    proc = start_recorder(ros_env, out, tmp_path / 'rec.log', 'chunk_size:=16384')
+    extra = ['max_bag_size:=6000'] if split else []   # a file holds a few compressed chunks
+    proc = start_recorder(ros_env, out, tmp_path / 'rec.log', 'chunk_size:=16384', *extra)
     try:
         assert fake_rig.wait_subscribed(), (tmp_path / 'rec.log').read_text()
         fake_rig.publish(1500)
@@ -485,10 +485,16 @@ def test_signal_closes_the_bag_cleanly_with_index_and_summary(fake_rig, ros_env,
             proc.kill()
             proc.wait()
     files = bagmod.mcap_files(out)
-    assert len(files) == 1 and bagmod.has_footer(files[0])
-    with open(files[0], 'rb') as f:
-        summary = make_reader(f).get_summary()
-    assert summary.chunk_indexes and summary.statistics.message_count >= 1500
+    assert len(files) >= 3 if split else len(files) == 1
+    meta = yaml.safe_load((out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['relative_file_paths'] == [f.name for f in files]
+    for f, fmeta in zip(files, meta['files']):
+        assert bagmod.has_footer(f)                  # every file closed with its index
+        with open(f, 'rb') as fh:
+            summary = make_reader(fh).get_summary()
+        assert summary.chunk_indexes
+        assert summary.statistics.message_count == fmeta['message_count']
+    assert meta['message_count'] == sum(x['message_count'] for x in meta['files']) >= 1500
     msgs, _ = read_with_rosbags(out)
     assert [m.position[0] for _, m in msgs['/joint_states']] == list(range(1500))
     s = json.loads((out / 'summary.json').read_text())
