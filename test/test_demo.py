@@ -42,3 +42,12 @@ def test_demo_leaves_a_consistent_run_folder(tmp_path, capsys):
     summary = json.loads((run / 'sweep.json').read_text())
     # every integration step of the sweep is in the bag
     assert batches == summary['timing']['sim_steps'] == len(rows) * 25000
+    # and the Rerun recording holds the same sweep and the full-rate DTE
+    from rerun.chunk import RrdReader
+    counts = {}
+    for chunk in RrdReader(run / 'rig.rrd').stream().to_chunks():
+        if not chunk.is_static:
+            counts[chunk.entity_path] = counts.get(chunk.entity_path, 0) + chunk.num_rows
+    for d in ('up', 'down'):
+        assert counts[f'/sweep/odte/{d}'] == sum(r['direction'] == d for r in rows)
+    assert counts['/dte/dte'] == batches
