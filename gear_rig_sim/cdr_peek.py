@@ -96,3 +96,11 @@ def dte_batch_peek(data):
     samples = n - DTE_HEADER_SIZE
     t_last = h[H_FIRST_TIME] + max(samples - 1, 0) * h[H_DT]
     return int(h[H_SEQUENCE]), int(round(t_last * 1e9))
+
+
+def split_dte_batch(data):
+    """(header, samples) of a serialized ``dte_batch`` message (read-only views, no copy)."""
+    offset, values = float64_multiarray_values(data)
+    if offset < DTE_HEADER_SIZE or offset > values.size:
+        raise ValueError(f'data_offset {offset} is not a dte_batch header')
+    return values[:offset], values[offset:]

@@ -10,7 +10,6 @@ Topics, the ``dte_batch`` layout and the services are listed in :mod:`gear_rig_s
 from __future__ import annotations
 
 import array
-import math
 import sys
 import time
 

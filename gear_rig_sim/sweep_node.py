@@ -55,7 +55,6 @@ import json
 import math
 import os
 import re
-import struct
 import sys
 import tempfile
 import time
@@ -82,6 +81,7 @@ from std_srvs.srv import Trigger
 
 from . import interface as I
 from .model import kernel as K
+from .cdr_peek import split_dte_batch
 from .model.analysis import format_bands, summarize
 from .model.metrics import accumulate_samples, from_accumulator
 from .model.params import (BY_NAME, CLUTCH_CONFIGS, EXCITATIONS, MODEL_PARAMETERS,
@@ -141,51 +141,6 @@ RESTORED = ('paused', 'steps_per_tick', 'step_ticks', 'speed_ramp_rate', 'real_t
 EXIT_CODES = {'done': 0, 'failed': 1, 'bad_parameters': 2, 'stopped': 3, 'interrupted': 130}
 SPEED_UNITS = ('hz', 'rpm')
 MODES = ('stepped', 'live')
-
-
-# ---------------------------------------------------------------------------- CDR
-def parse_float64_multiarray(buf) -> tuple[int, list, np.ndarray]:
-    """(layout.data_offset, layout.dim as (label, size, stride), data) of a serialized
-    std_msgs/Float64MultiArray, read straight from its CDR bytes; ``data`` is a read-only view.
-
-    Layout (XCDR1): 4-byte encapsulation header (byte 1: 1 little endian, 0 big endian); then,
-    aligned relative to the end of that header, layout.dim (uint32 count; per dim a string as
-    uint32 length including the NUL and the bytes, padded to 4, then uint32 size and stride),
-    uint32 data_offset, uint32 data length, the float64s aligned to 8.
-    """
-    if len(buf) < 16 or buf[0] != 0 or buf[1] not in (0, 1):
-        raise ValueError('not a CDR-encapsulated message')
-    e = '<' if buf[1] == 1 else '>'
-    u32 = struct.Struct(e + 'I').unpack_from
-    pos = 4
-    (ndim,) = u32(buf, pos)
-    pos += 4
-    if ndim > 64:
-        raise ValueError(f'{ndim} dimensions')
-    dims = []
-    for _ in range(ndim):
-        (slen,) = u32(buf, pos)
-        label = bytes(buf[pos + 4:pos + 4 + max(slen - 1, 0)]).decode('utf-8', 'replace')
-        pos += 4 + slen
-        pos += (4 - (pos - 4) % 4) % 4
-        size, stride = struct.unpack_from(e + 'II', buf, pos)
-        pos += 8
-        dims.append((label, size, stride))
-    (data_offset,) = u32(buf, pos)
-    (n,) = u32(buf, pos + 4)
-    pos += 8
-    pos += (8 - (pos - 4) % 8) % 8
-    if pos + 8 * n > len(buf):
-        raise ValueError(f'{n} values do not fit in {len(buf)} bytes')
-    return data_offset, dims, np.frombuffer(buf, dtype=e + 'f8', count=n, offset=pos)
-
-
-def split_dte_batch(buf) -> tuple[np.ndarray, np.ndarray]:
-    """(header, samples) of a serialized ``dte_batch`` message (views, no copy)."""
-    offset, _, data = parse_float64_multiarray(buf)
-    if offset < I.DTE_HEADER_SIZE or offset > data.size:
-        raise ValueError(f'data_offset {offset} is not a dte_batch header')
-    return data[:offset], data[offset:]
 
 
 # ---------------------------------------------------------------------------- planning

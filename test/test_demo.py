@@ -1,7 +1,6 @@
 """The README's main job, reduced: three processes, a recorded sweep, consistent outputs."""
 import json
 
-import numpy as np
 import pytest
 
 from gear_rig_sim import demo

@@ -1,5 +1,4 @@
 """sim_node in-process: topics, sim time, lossless DTE, live parameters, sim control, faults."""
-import math
 
 import numpy as np
 import pytest
@@ -275,7 +274,6 @@ def test_clutch_config_change_reinitialises_at_a_tick_boundary(probe):
 
 
 def _diag_level(p, suffix):
-    from diagnostic_msgs.msg import DiagnosticStatus
     for s in p.got[I.DIAGNOSTICS][-1].status:
         if s.name.endswith(suffix):
             return s.level, s.message

@@ -67,7 +67,7 @@ def test_cdr_parser_reads_what_rclpy_serializes():
     from rclpy.serialization import serialize_message
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-    from gear_rig_sim.sweep_node import parse_float64_multiarray, split_dte_batch
+    from gear_rig_sim.cdr_peek import float64_multiarray_values, split_dte_batch
     rng = np.random.default_rng(1)
     for labels in ([], ['a'], ['dte_m'], ['xyz', ''], ['abcd', 'efghijk', 'l']):
         for n in (0, 1, 3, 17, 1016):
@@ -76,9 +76,8 @@ def test_cdr_parser_reads_what_rclpy_serializes():
                               for i, lb in enumerate(labels)]
             msg.layout.data_offset = min(n, 5)
             msg.data = rng.standard_normal(n).tolist()
-            offset, dims, data = parse_float64_multiarray(serialize_message(msg))
+            offset, data = float64_multiarray_values(serialize_message(msg))
             assert offset == msg.layout.data_offset
-            assert dims == [(d.label, d.size, d.stride) for d in msg.layout.dim]
             np.testing.assert_array_equal(data, np.asarray(msg.data))
     msg = Float64MultiArray()
     msg.layout.dim = [MultiArrayDimension(label='dte_m', size=3, stride=3)]
@@ -87,7 +86,7 @@ def test_cdr_parser_reads_what_rclpy_serializes():
     h, s = split_dte_batch(serialize_message(msg))
     assert list(h) == list(range(16)) and list(s) == [16, 17, 18]
     with pytest.raises(ValueError):
-        parse_float64_multiarray(serialize_message(msg)[:40])
+        float64_multiarray_values(serialize_message(msg)[:40])
 
 
 @pytest.mark.parametrize('values', [{}, {'clutch_config': 'CB', 'excitation': 'driver'}])

@@ -10,7 +10,7 @@ Defaults reproduce Table 1 and section 3 of the paper (an identical pair of 50-t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Iterable, Mapping
 
 CLUTCH_CONFIGS = ('NC', 'CI', 'CO', 'CB')
