@@ -57,6 +57,7 @@ RIG_TOPICS = (JOINT_STATES, MESH_STATE, CLUTCH_STATES, CLUTCH_ENGAGED, DTE_BATCH
 DEFAULT_PREFIXES = ('/sweep/',)
 DEFAULT_EXCLUDE = ('/rosout', '/parameter_events')
 MAX_BUFFERED = 200_000        # messages held for reordering at most (bounds memory)
+DRAIN_MAX = 256               # queued messages taken per callback, see _drain_subscription
 
 # how a topic's log time is found (see the module docstring)
 MODE_TRUSTED_STAMP, MODE_DTE_BATCH, MODE_CHECKED_STAMP, MODE_SIM_NOW = range(4)
@@ -241,6 +242,7 @@ class RecorderNode(Node):
         self._arrivals = itertools.count()
         self._streams = {}                        # trusted topic index -> (latest t, wall)
         self._hold = p['reorder_window']
+        self._drain = True
         self._clock_only = None   # /clock kept for timekeeping when not recorded
 
         self._diag_pub = None
@@ -387,6 +389,11 @@ class RecorderNode(Node):
         enqueue = self._enqueue
 
         def callback(data, info):
+            process(data, info)
+            if self._drain:
+                self._drain_subscription(st, process)
+
+        def process(data, info):
             if mode == MODE_TRUSTED_STAMP:
                 t = stamp_ns(data)
                 if t is None:
@@ -436,6 +443,31 @@ class RecorderNode(Node):
             enqueue(index, t, data, pub_seq, trusted)
 
         return callback
+
+    def _drain_subscription(self, st: TopicState, process):
+        """Take up to DRAIN_MAX more queued messages of this subscription right away.
+
+        The executor spends far more per message (rebuilding and waiting on its wait set) than
+        the recording itself; taking the backlog here, the way the executor takes one message,
+        keeps the recorder ahead of the fast-mode sim. Uses rclpy's subscription handle
+        (``take_message``, as rclpy's executors do); if that is unavailable, draining is off.
+        """
+        sub = st.subscription
+        if sub is None:
+            return
+        try:
+            with sub.handle:
+                take = sub.handle.take_message
+                msg_type = sub.msg_type
+                for _ in range(DRAIN_MAX):
+                    taken = take(msg_type, True)
+                    if taken is None:
+                        break
+                    process(taken[0], taken[1])
+        except AttributeError:
+            self._drain = False
+            self.get_logger().warning('rclpy has no Subscription.handle.take_message here; '
+                                      'taking one message per executor round')
 
     def _enqueue(self, index, t, data, pub_seq, trusted):
         """Hold a message in the reorder buffer; write out what is safe to write.

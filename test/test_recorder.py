@@ -527,8 +527,10 @@ def test_sigkill_then_recover_gets_back_every_message_of_every_complete_chunk(
         assert fake_rig.wait_subscribed(), (tmp_path / 'rec.log').read_text()
         fake_rig.publish(3000)
         assert fake_rig.wait_recorded(3000), (fake_rig.status, (tmp_path / 'rec.log').read_text())
-        first = fake_rig.status
-        spin_until(fake_rig.ex, lambda: fake_rig.status is not first, TIMEOUT)
+        # once the reorder buffer (reorder_window, 0.5 s) has passed the burst on, only the
+        # chunk being filled and the last few /diagnostics are in memory
+        assert spin_until(fake_rig.ex, lambda: int(fake_rig.status['reorder_buffered']) <= 10,
+                          TIMEOUT), fake_rig.status
         status = fake_rig.status           # what the recorder held in memory just before the kill
         proc.kill()                                             # SIGKILL: no chance to close
         proc.wait(timeout=TIMEOUT)
