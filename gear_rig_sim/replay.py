@@ -144,14 +144,31 @@ def read_sweep_csv(path) -> list:
 
 
 # ------------------------------------------------------------------------------- logging
-def blueprint(has_sweep: bool, has_gears: bool):
+def sweep_geometry(rows):
+    """(x0, width, omax, scale) of the 2D ODTE picture: x = mesh frequency [kHz] from x0,
+    y = -ODTE * scale (2D views have y pointing down), about 3:2."""
+    f = np.array([r[2] for r in rows])
+    o = np.array([r[3] for r in rows])
+    fmin, fmax = float(f.min()), float(f.max())
+    omax = float(np.nanmax(o)) if np.isfinite(o).any() and np.nanmax(o) > 0 else 1.0
+    width = max(fmax - fmin, 1.0) / 1000.0
+    return fmin / 1000.0, width, omax, -(width / 1.5) / omax
+
+
+def blueprint(has_sweep: bool, has_gears: bool, sweep_rows=None):
     import rerun.blueprint as rrb
     left = [rrb.TimeSeriesView(origin='/dte', name='DTE [m]'),
             rrb.TimeSeriesView(origin='/clutch', name='Clutch engagement'),
             rrb.TimeSeriesView(origin='/angles', name='Gear angles (vibration) [rad]')]
     right = []
     if has_sweep:
-        right.append(rrb.Spatial2DView(origin='/sweep/plot',
+        bounds = None
+        if sweep_rows:
+            x0, width, _, _ = sweep_geometry(sweep_rows)
+            h = width / 1.5
+            bounds = rrb.VisualBounds2D(x_range=[x0 - 0.25 * width, x0 + 1.1 * width],
+                                        y_range=[-1.15 * h, 0.2 * h])
+        right.append(rrb.Spatial2DView(origin='/sweep/plot', visual_bounds=bounds,
                                        name='ODTE vs mesh frequency (up / down)'))
         right.append(rrb.TimeSeriesView(origin='/sweep/odte', name='ODTE per point [m]'))
     if has_gears:
@@ -159,7 +176,8 @@ def blueprint(has_sweep: bool, has_gears: bool):
     right.append(rrb.TimeSeriesView(origin='/mesh_frequency', name='Mesh frequency [Hz]'))
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Vertical(*left), rrb.Vertical(*right), column_shares=[3, 2]),
-        rrb.TimePanel(timeline=TIMELINE), collapse_panels=False)
+        rrb.BlueprintPanel(state='collapsed'), rrb.SelectionPanel(state='collapsed'),
+        rrb.TimePanel(timeline=TIMELINE, state='collapsed'))
 
 
 def gear_outline(teeth: int, radius: float, depth: float) -> np.ndarray:
@@ -188,12 +206,19 @@ def log_bag(rec, data: BagData, sweep_rows=None, max_dte_points=2_000_000, teeth
     import rerun as rr
     counts = {}
 
-    def series(entity, t, v, name, color=None, width=None):
+    def series(entity, t, v, name, color=None, width=None, visible=None, points=False,
+               aggregation=None):
         t = np.asarray(t, dtype=np.float64)
         v = np.asarray(v, dtype=np.float64)
         if t.size == 0:
             return
-        rec.log(entity, rr.SeriesLines(names=name, colors=color, widths=width), static=True)
+        if points:
+            style = rr.SeriesPoints(names=name, colors=color, marker_sizes=width,
+                                    visible_series=visible)
+        else:
+            style = rr.SeriesLines(names=name, colors=color, widths=width,
+                                   visible_series=visible, aggregation_policy=aggregation)
+        rec.log(entity, style, static=True)
         rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=t)],
                          columns=rr.Scalars.columns(scalars=v))
         counts[entity] = counts.get(entity, 0) + int(t.size)
@@ -204,7 +229,10 @@ def log_bag(rec, data: BagData, sweep_rows=None, max_dte_points=2_000_000, teeth
     if total:
         t = np.concatenate(data.dte_t)[::k]
         v = np.concatenate(data.dte_v)[::k]
-        series('dte/dte', t, v, 'DTE' if k == 1 else f'DTE (every {k}th step)', (30, 30, 30), 1.0)
+        # zoomed out, the viewer draws the min-max envelope of the samples it merges, so the
+        # oscillation stays visible instead of averaging away
+        series('dte/dte', t, v, 'DTE' if k == 1 else f'DTE (every {k}th step)', (0, 200, 220), 1.0,
+               aggregation='minmax')
         counts['dte_decimation'] = k
         log(f'DTE: {total} samples from {len(data.dte_v)} batches, '
             + ('logged at full rate' if k == 1 else f'every {k}th logged ({t.size} points)'))
@@ -212,7 +240,8 @@ def log_bag(rec, data: BagData, sweep_rows=None, max_dte_points=2_000_000, teeth
         heads = np.array(data.batch_header)
         b = heads[:, I.H_HALF_BACKLASH]
         series('dte/backlash_pos', bt, b, '+b', (150, 150, 150), 0.5)
-        series('dte/backlash_neg', bt, -b, '-b', (150, 150, 150), 0.5)
+        # -b starts hidden (click it in the legend): it would squash the DTE to a flat line
+        series('dte/backlash_neg', bt, -b, '-b', (150, 150, 150), 0.5, visible=False)
         series('mesh_frequency', bt, heads[:, I.H_MESH_FREQUENCY_END], 'mesh frequency',
                (90, 90, 200))
         dt = heads[:, I.H_DT]
@@ -225,8 +254,9 @@ def log_bag(rec, data: BagData, sweep_rows=None, max_dte_points=2_000_000, teeth
         del dt
     if data.mesh:
         m = np.array([(t, d) for t, d, _ in data.mesh])
+        # points, not a line: at tick rate (or decimated in fast mode) the DTE is aliased
         series('dte/mesh_state', m[:, 0], m[:, 1], 'DTE on mesh_state (tick rate)',
-               (200, 60, 160), 2.0)
+               (200, 60, 160), 3.0, points=True)
 
     # --- clutch engagement (step traces) ---
     by_name = {}
@@ -272,25 +302,22 @@ def log_sweep(rec, rows, counts):
                                                         sequence=np.round(a[:, 1]).astype(int))],
                          columns=rr.Scalars.columns(scalars=a[:, 2]))
         counts[entity] = len(pts)
-    # a picture: x = mesh frequency [kHz], y = ODTE scaled so the plot is about 3:2
-    f = np.array([r[2] for r in rows])
-    o = np.array([r[3] for r in rows])
-    fmin, fmax = float(f.min()), float(f.max())
-    omax = float(np.nanmax(o)) if np.isfinite(o).any() and np.nanmax(o) > 0 else 1.0
-    width = max(fmax - fmin, 1.0) / 1000.0
-    scale = (width / 1.5) / omax                     # m of ODTE -> plot units
-    x0 = fmin / 1000.0
+    # a picture: x = mesh frequency [kHz], y = -ODTE scaled so the plot is about 3:2 (2D views
+    # have y pointing down, so larger ODTE is drawn higher)
+    x0, width, omax, scale = sweep_geometry(rows)
+    fmin, fmax = x0 * 1000.0, (x0 + width) * 1000.0
+    grey = (120, 120, 120)
     rec.log('sweep/plot/axes', rr.LineStrips2D(
         [[[x0, 0.0], [x0 + width, 0.0]], [[x0, 0.0], [x0, omax * scale]]],
-        colors=(120, 120, 120), radii=width * 0.002), static=True)
-    ticks = np.linspace(fmin, fmax, 5)
+        colors=grey, radii=width * 0.002), static=True)
+    ticks = np.linspace(fmin, fmax, 3)
     rec.log('sweep/plot/x_ticks', rr.Points2D(
         np.c_[ticks / 1000.0, np.zeros_like(ticks)], radii=width * 0.004,
-        labels=[f'{v:.0f} Hz' for v in ticks], colors=(120, 120, 120)), static=True)
-    yt = np.linspace(0.0, omax, 5)
+        labels=[f'{v:.0f} Hz' for v in ticks], colors=grey), static=True)
+    yt = np.linspace(0.0, omax, 3)[1:]
     rec.log('sweep/plot/y_ticks', rr.Points2D(
         np.c_[np.full_like(yt, x0), yt * scale], radii=width * 0.004,
-        labels=[f'{v * 1e6:.3g} um' for v in yt], colors=(120, 120, 120)), static=True)
+        labels=[f'ODTE {v * 1e6:.3g} um' for v in yt], colors=grey), static=True)
     for direction, color in (('up', UP_COLOR), ('down', DOWN_COLOR)):
         pts = sorted((r[2], r[3]) for r in rows if r[1] == direction and math.isfinite(r[3]))
         if not pts:
@@ -410,7 +437,8 @@ def main(args=None):
     if output is None and not (ns.connect or ns.spawn):
         output = str((bag_path.parent if bag_path.is_file() else bag_path) / f'{name}.rrd')
     has_sweep = bool(data.odte or sweep_rows)
-    bp = blueprint(has_sweep, bool(data.batch_header or data.joints))
+    bp = blueprint(has_sweep, bool(data.batch_header or data.joints),
+                   list(data.odte) or sweep_rows)
     rec = rr.RecordingStream(APP_ID, recording_id=name)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
