@@ -155,11 +155,18 @@ def sweep_geometry(rows):
     return fmin / 1000.0, width, omax, -(width / 1.5) / omax
 
 
-def blueprint(has_sweep: bool, has_gears: bool, sweep_rows=None):
+def blueprint(has_sweep: bool, has_gears: bool, sweep_rows=None, has_clutch: bool = True):
     import rerun.blueprint as rrb
-    left = [rrb.TimeSeriesView(origin='/dte', name='DTE [m]'),
-            rrb.TimeSeriesView(origin='/clutch', name='Clutch engagement'),
-            rrb.TimeSeriesView(origin='/angles', name='Gear angles (vibration) [rad]')]
+    everything = rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
+                               end=rrb.TimeRangeBoundary.infinite())
+
+    def plot(origin, name):          # a time series over the whole run, not around the cursor
+        return rrb.TimeSeriesView(origin=origin, name=name,
+                                  axis_x=rrb.TimeAxis(view_range=everything))
+    left = [plot('/dte', 'DTE [m]')]
+    if has_clutch:                   # NC has no clutch, and an empty view says nothing
+        left.append(plot('/clutch', 'Clutch engagement'))
+    left.append(plot('/angles', 'Gear angles (vibration) [rad]'))
     right = []
     if has_sweep:
         bounds = None
@@ -170,10 +177,10 @@ def blueprint(has_sweep: bool, has_gears: bool, sweep_rows=None):
                                         y_range=[-1.15 * h, 0.2 * h])
         right.append(rrb.Spatial2DView(origin='/sweep/plot', visual_bounds=bounds,
                                        name='ODTE vs mesh frequency (up / down)'))
-        right.append(rrb.TimeSeriesView(origin='/sweep/odte', name='ODTE per point [m]'))
+        right.append(plot('/sweep/odte', 'ODTE per point [m]'))
     if has_gears:
         right.append(rrb.Spatial2DView(origin='/gears', name='Gears and mesh state'))
-    right.append(rrb.TimeSeriesView(origin='/mesh_frequency', name='Mesh frequency [Hz]'))
+    right.append(plot('/mesh_frequency', 'Mesh frequency [Hz]'))
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Vertical(*left), rrb.Vertical(*right), column_shares=[3, 2]),
         rrb.BlueprintPanel(state='collapsed'), rrb.SelectionPanel(state='collapsed'),
@@ -437,8 +444,11 @@ def main(args=None):
     if output is None and not (ns.connect or ns.spawn):
         output = str((bag_path.parent if bag_path.is_file() else bag_path) / f'{name}.rrd')
     has_sweep = bool(data.odte or sweep_rows)
+    heads = data.batch_header
+    has_clutch = any(names for _, names, _ in data.engaged) or any(
+        h[I.H_CLUTCH_IN_DISENGAGED] or h[I.H_CLUTCH_OUT_DISENGAGED] for h in heads)
     bp = blueprint(has_sweep, bool(data.batch_header or data.joints),
-                   list(data.odte) or sweep_rows)
+                   list(data.odte) or sweep_rows, has_clutch)
     rec = rr.RecordingStream(APP_ID, recording_id=name)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
