@@ -665,9 +665,9 @@ def main(args=None):
             drain(executor, node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except bagmod.BagError as exc:
-        print(f'recorder_node: {exc}', file=sys.stderr)
-        return 1
+    except (bagmod.BagError, ValueError) as exc:    # output exists, bad parameter value
+        print(f'recorder_node: error: {exc}', file=sys.stderr)
+        return 2
     finally:
         if node is not None:
             node.close()

@@ -671,3 +671,43 @@ def test_docs_list_every_recorder_parameter():
     doc = (Path(__file__).resolve().parents[1] / 'docs' / 'recording.md').read_text()
     missing = [name for name, _, _ in PARAMETERS if f'| `{name}` |' not in doc]
     assert not missing, f'docs/recording.md does not document {missing}'
+
+
+def test_all_topics_records_what_is_discovered_except_the_excluded(rclpy_context, tmp_path):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import String
+    pub_node = rclpy.create_node('fake_publisher', context=rclpy_context)
+    late = pub_node.create_publisher(String, '/some/other_topic', 10)
+    rec = make_recorder(rclpy_context, tmp_path / 'bag', all_topics=True, discovery_period=0.1,
+                        diagnostics_period=0.0)
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(pub_node)
+    ex.add_node(rec)
+    assert spin_until(ex, lambda: '/some/other_topic' in rec.topics
+                      and pub_node.count_subscribers('/some/other_topic') == 1, TIMEOUT)
+    for i in range(5):
+        late.publish(String(data=f'hello {i}'))
+    assert spin_until(ex, lambda: rec.topics['/some/other_topic'].count == 5, TIMEOUT)
+    summary = rec.close()
+    assert '/rosout' not in summary['topics'] and '/parameter_events' not in summary['topics']
+    msgs, _ = read_with_rosbags(tmp_path / 'bag')
+    assert [m.data for _, m in msgs['/some/other_topic']] == [f'hello {i}' for i in range(5)]
+    ex.shutdown()
+    rec.destroy_node()
+    pub_node.destroy_node()
+
+
+def test_recorder_refuses_an_existing_output_and_a_bad_compression(ros_env, tmp_path):
+    (tmp_path / 'taken').mkdir()
+    (tmp_path / 'taken' / 'file').write_text('x')
+    for param in (f'output:={tmp_path / "taken"}', 'compression:=bzip2'):
+        result = subprocess.run([str(installed_executable('recorder_node')), '--ros-args',
+                                 '-p', f'output:={tmp_path / "new"}', '-p', param],
+                                env=ros_env, capture_output=True, text=True, timeout=30)
+        assert result.returncode == 2, result.stdout + result.stderr
+        assert 'recorder_node: error:' in result.stderr
+    assert 'already exists' in subprocess.run(
+        [str(installed_executable('recorder_node')), '--ros-args', '-p',
+         f'output:={tmp_path / "taken"}'], env=ros_env, capture_output=True, text=True,
+        timeout=30).stderr
