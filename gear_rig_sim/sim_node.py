@@ -117,15 +117,14 @@ class SimNode(Node):
         self._overruns = 0
         self._window = self._new_window()
 
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        # deep histories: a subscriber that falls briefly behind (a recorder on a loaded
+        # machine) still gets every message
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self._pub_joints = self.create_publisher(JointState, I.JOINT_STATES, qos)
         self._pub_mesh = self.create_publisher(JointState, I.MESH_STATE, qos)
         self._pub_clutch = self.create_publisher(JointState, I.CLUTCH_STATES, qos)
         self._pub_engaged = self.create_publisher(JointState, I.CLUTCH_ENGAGED, qos)
-        # deep history: a consumer that falls briefly behind still gets every batch
-        self._pub_dte = self.create_publisher(
-            Float64MultiArray, I.DTE_BATCH, QoSProfile(depth=1000,
-                                                       reliability=ReliabilityPolicy.RELIABLE))
+        self._pub_dte = self.create_publisher(Float64MultiArray, I.DTE_BATCH, qos)
         self._pub_clock = self.create_publisher(Clock, I.CLOCK, qos)
         self._pub_diag = self.create_publisher(DiagnosticArray, I.DIAGNOSTICS, qos)
 
