@@ -49,7 +49,9 @@ PAPER = dict(f_start=1000.0, f_stop=5000.0, ratio=1.01, settle_steps=100_000, av
 QUICK = dict(f_start=1200.0, f_stop=4500.0, ratio=1.05, settle_steps=5000, average_steps=2000)
 
 I_NOM = 7.875e-3                      # every inertia of Table 1, kg m^2
-LOAD_INERTIA_FACTORS = (0.1, 0.5, 1.0, 2.0, 10.0)         # Figs 9, 10: "one-tenth to ten times"
+# Figs 9, 10: "one-tenth to ten times"; the decade ends and nominal keep the whole study
+# (57 cases with 0.5x and 2x as well) inside its 4-minute budget on two cores.
+LOAD_INERTIA_FACTORS = (0.1, 1.0, 10.0)
 HALF_BACKLASH_UM = (5.0, 20.0, 50.0, 200.0)               # Fig 11: b (half backlash); 200 nominal
 KC_MULTIPLES = (0.1, 0.5, 1.0, 2.0, 10.0, 100.0, 1000.0, 5e4)  # Fig 12, x 15e3 N m/rad
 KC_CI_CO = 1000.0                     # Fig 12 "similar under CI and CO": checked at this multiple
