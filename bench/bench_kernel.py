@@ -31,6 +31,7 @@ from gear_rig_sim.model import GearPair                       # noqa: E402
 from gear_rig_sim.model import kernel as K                    # noqa: E402
 from gear_rig_sim.model.metrics import new_accumulator        # noqa: E402
 from reference_model import Reference                         # noqa: E402
+import benchlib                                               # noqa: E402
 
 VALUES = dict(clutch_config='CB', excitation='driver')
 FM = 2500.0
@@ -40,19 +41,10 @@ CFLAGS = os.environ.get('BENCH_CFLAGS', '-O2')      # e.g. BENCH_CFLAGS='-O3 -ma
 
 
 def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in open('/proc/cpuinfo'):
-            if line.startswith('model name'):
-                cpu = line.split(':', 1)[1].strip()
-                break
-    except OSError:
-        pass
-    load = ', '.join(f'{x:.2f}' for x in os.getloadavg())
     import numba
     import scipy
-    return (f'{os.cpu_count()} cores ({cpu}), load average {load}; Python '
-            f'{platform.python_version()}, numba {numba.__version__}, scipy {scipy.__version__}')
+    return benchlib.machine(f'Python {platform.python_version()}, numba {numba.__version__}, '
+                            f'scipy {scipy.__version__}')
 
 
 def time_kernel(integrator: str, repeat: int) -> tuple[float, np.ndarray]:

@@ -31,21 +31,9 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / 'test'))
 
+from benchlib import machine                     # noqa: E402
 from gear_rig_sim import bag as bagmod           # noqa: E402
 from gear_rig_sim import interface as I          # noqa: E402
-
-
-def machine() -> str:
-    cpu = ''
-    try:
-        for line in open('/proc/cpuinfo'):
-            if line.startswith('model name'):
-                cpu = line.split(':', 1)[1].strip()
-                break
-    except OSError:
-        pass
-    load = ', '.join(f'{x:.2f}' for x in os.getloadavg())
-    return f'{os.cpu_count()} cores ({cpu}), load average {load}'
 
 
 def joint_state_payloads(n_distinct=1000):
