@@ -34,7 +34,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .batch_sweep import _atomic_write, _number
-from .model.analysis import BAND_TOLERANCE, JUMP_RATIO, branch, find_jumps, summarize
+from .model.analysis import BAND_TOLERANCE, JUMP_RATIO, branch, find_jumps, runs_of, summarize
 from .model.gear_pair import GearPair, linear_system, stable_dt_limit
 from .model.params import ParameterError, model_defaults
 from .model.sweep import SweepSpec, read_csv, run_many, sweep_plan, write_csv
@@ -242,20 +242,6 @@ def figure_key(text: str) -> str:
 
 def _key(f: float) -> float:
     return round(float(f), 6)
-
-
-def runs_of(freqs, mask) -> list[list[float]]:
-    """Contiguous runs [lo, hi] of the frequencies (sorted) where mask is true."""
-    out, cur = [], None
-    for f, m in zip(freqs, mask):
-        if m:
-            cur = [float(f), float(f)] if cur is None else [cur[0], float(f)]
-        elif cur is not None:
-            out.append(cur)
-            cur = None
-    if cur is not None:
-        out.append(cur)
-    return out
 
 
 def paired(rows_a, rows_b, direction, key='odte_m'):

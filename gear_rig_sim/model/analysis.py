@@ -31,26 +31,35 @@ def find_jumps(freqs, values, ratio=JUMP_RATIO):
     return jumps
 
 
+def runs_of(freqs, mask) -> list[list[float]]:
+    """Contiguous runs [lo, hi] of the frequencies (sorted) where mask is true."""
+    out, cur = [], None
+    for f, m in zip(freqs, mask):
+        if m:
+            cur = [float(f), float(f)] if cur is None else [cur[0], float(f)]
+        elif cur is not None:
+            out.append(cur)
+            cur = None
+    if cur is not None:
+        out.append(cur)
+    return out
+
+
 def multivalued_bands(rows, tolerance=BAND_TOLERANCE, key='odte_m'):
     """Contiguous runs of grid points where the up and down branches differ by more than
     ``tolerance`` (relative to the smaller): a list of [lo, hi] in Hz, lowest first."""
     fu, vu = branch(rows, 'up', key)
     fd, vd = branch(rows, 'down', key)
     down = {round(f, 6): v for f, v in zip(fd, vd)}
-    bands, current = [], None
+    freqs, differ = [], []
     for f, v in sorted(zip(fu, vu)):
         w = down.get(round(f, 6))
         if w is None:
             continue
         lo = min(v, w)
-        if lo > 0 and abs(v - w) / lo > tolerance:
-            current = [float(f), float(f)] if current is None else [current[0], float(f)]
-        elif current is not None:
-            bands.append(current)
-            current = None
-    if current is not None:
-        bands.append(current)
-    return bands
+        freqs.append(f)
+        differ.append(lo > 0 and abs(v - w) / lo > tolerance)
+    return runs_of(freqs, differ)
 
 
 def multivalued_band(rows, tolerance=BAND_TOLERANCE, key='odte_m'):
