@@ -71,19 +71,10 @@ class Proc:
         return ''.join(self.log_path.read_text().splitlines(True)[-n:])
 
 
-def wait_for_log(proc: Proc, needles, timeout: float) -> bool:
-    """Wait until every needle appears in the process's log (or it exits)."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end and proc.p.poll() is None:
-        text = proc.log_path.read_text()
-        if all(n in text for n in needles):
-            return True
-        time.sleep(0.05)
-    return False
-
-
-def start_sweep(domain: int, node_name: str = '/sweep_node', timeout: float = 20.0) -> str:
-    """Call the sweep node's ~/start, as `ros2 service call` would."""
+def start_sweep_once_recorded(domain: int, topics, recorder: str = 'recorder_node',
+                              sweep: str = '/sweep_node', timeout: float = 30.0) -> str:
+    """Wait until the recorder subscribes to every topic, then call the sweep's ~/start, as
+    `ros2 topic info -v` and `ros2 service call` would. Returns '' or what went wrong."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from std_srvs.srv import Trigger
@@ -93,17 +84,25 @@ def start_sweep(domain: int, node_name: str = '/sweep_node', timeout: float = 20
         node = rclpy.create_node('demo_operator', context=ctx)
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
-        cli = node.create_client(Trigger, f'{node_name}/start')
         end = time.monotonic() + timeout
+
+        def missing():
+            return [t for t in topics if not any(
+                i.node_name == recorder for i in node.get_subscriptions_info_by_topic(t))]
+        while missing() and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        if missing():
+            return f'{recorder} never subscribed to {", ".join(missing())}'
+        cli = node.create_client(Trigger, f'{sweep}/start')
         while not cli.service_is_ready() and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.05)
         if not cli.service_is_ready():
-            return f'{node_name}/start never appeared'
+            return f'{sweep}/start never appeared'
         fut = cli.call_async(Trigger.Request())
         while not fut.done() and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.05)
         if not fut.done():
-            return f'{node_name}/start did not answer'
+            return f'{sweep}/start did not answer'
         r = fut.result()
         return '' if r.success else r.message
     finally:
@@ -154,15 +153,10 @@ def main(argv=None) -> int:
                      env, run_dir)
         procs.append(sweep)
         # start measuring only once the recorder has every topic, so the log misses nothing
-        wanted = [f'recording /{t} ' for t in ('dte_batch', 'joint_states', 'sweep/odte',
-                                               'sweep/point')]
-        if not wait_for_log(rec, wanted, 30.0):
-            print('demo: error: the recorder did not subscribe to every topic:\n' + rec.tail(),
-                  file=sys.stderr)
-            return 1
-        err = start_sweep(domain)
+        err = start_sweep_once_recorded(domain, ['/dte_batch', '/joint_states', '/sweep/odte',
+                                                 '/sweep/point'])
         if err:
-            print(f'demo: error: could not start the sweep: {err}\n' + sweep.tail(),
+            print(f'demo: error: could not start the sweep: {err}\n' + rec.tail() + sweep.tail(),
                   file=sys.stderr)
             return 1
         last = ''
