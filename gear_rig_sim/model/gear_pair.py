@@ -28,7 +28,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from . import kernel as K
-from .params import ParameterError, check_values, model_defaults
+from .params import ParameterError, validate
 
 
 def stiffness_wave(values: Mapping[str, Any]) -> tuple[float, float]:
@@ -63,11 +63,9 @@ class GearPair:
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any] | None = None, **overrides) -> 'GearPair':
-        full = model_defaults()
         merged = dict(values or {})
         merged.update(overrides)
-        full.update(check_values(merged))
-        check_stability(full)
+        full = validate(merged)
         return cls(full, pack(full))
 
     # convenience accessors
@@ -272,9 +270,6 @@ def stable_dt_limit(v: Mapping[str, Any]) -> tuple[float, float]:
 
 def check_stability(v: Mapping[str, Any]) -> None:
     """Refuse a dt for which the scheme is unstable on the stiffest linearised mode."""
-    if v['contact_ratio'] > 1.0 and v['mesh_stiffness_ratio'] > 1.0 and \
-            v['mesh_stiffness_harmonics'] > K.MAX_HARMONICS:
-        raise ParameterError('mesh_stiffness_harmonics', f'at most {K.MAX_HARMONICS}')
     limit, f_max = stable_dt_limit(v)
     if v['dt'] > limit:
         raise ParameterError(

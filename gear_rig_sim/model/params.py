@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Iterable, Mapping
+from typing import Any, Mapping
 
 CLUTCH_CONFIGS = ('NC', 'CI', 'CO', 'CB')
 EXCITATIONS = ('none', 'driver', 'load', 'both')
@@ -241,7 +241,3 @@ def parse_assignment(text: str) -> tuple[str, Any]:
     except ValueError:
         raise ParameterError(name, f'cannot read {raw!r} as {t.__name__}') from None
     return name, p.check(value)
-
-
-def iter_table(group: str | None = None) -> Iterable[Param]:
-    return (p for p in PARAMETERS if group is None or p.group == group)
