@@ -806,9 +806,7 @@ class SweepNode(Node):
         def progressed():
             nonlocal got, last
             while self._inbox:
-                item = self._inbox.popleft()
-                if isinstance(item, Exception):
-                    raise SweepError(f'{label}unreadable dte_batch: {item}')
+                item = self._pop_batch(label)
                 h, s = item
                 if got == 0 and int(h[I.H_SEQUENCE]) < self._next_seq:
                     continue                 # published before the sweep's reset
@@ -924,9 +922,7 @@ class SweepNode(Node):
         def progressed():
             nonlocal got
             while self._inbox:
-                item = self._inbox.popleft()
-                if isinstance(item, Exception):
-                    raise SweepError(f'{label}unreadable dte_batch: {item}')
+                item = self._pop_batch(label)
                 h, s = item
                 if got == 0 and int(h[I.H_SEQUENCE]) < self._next_seq:
                     continue                 # published before the sweep's reset
@@ -946,11 +942,16 @@ class SweepNode(Node):
                           label)
         return window
 
+    def _pop_batch(self, label: str):
+        """The next (header, samples) from the inbox; an unreadable batch fails the point."""
+        item = self._inbox.popleft()
+        if isinstance(item, Exception):
+            raise SweepError(f'{label}unreadable dte_batch: {item}')
+        return item
+
     def _check_inbox_empty(self, label: str) -> None:
         while self._inbox:                   # anything here now was not asked for
-            item = self._inbox.popleft()
-            if isinstance(item, Exception):
-                raise SweepError(f'{label}unreadable dte_batch: {item}')
+            item = self._pop_batch(label)
             if self._next_seq is not None and int(item[0][I.H_SEQUENCE]) >= self._next_seq:
                 raise SweepError(f'{label}the sim published tick {int(item[0][I.H_SEQUENCE])} '
                                  'that the sweep did not step (is it playing, or is another '
