@@ -24,14 +24,14 @@ setup(
     # Keep this a literal dict: test/test_package.py reads it with ast.literal_eval.
     entry_points={
         'console_scripts': [
-            'sim_node = gear_rig_sim.sim_node:main',
-            'sweep_node = gear_rig_sim.sweep_node:main',
-            'recorder_node = gear_rig_sim.recorder_node:main',
-            'batch_sweep = gear_rig_sim.batch_sweep:main',
-            'replay = gear_rig_sim.replay:main',
-            'paper_study = gear_rig_sim.paper_study:main',
-            'demo = gear_rig_sim.demo:main',
-            'recover = gear_rig_sim.recorder_node:recover_main',
+            'sim_node = gear_rig_sim.nodes.sim_node:main',
+            'sweep_node = gear_rig_sim.nodes.sweep_node:main',
+            'recorder_node = gear_rig_sim.nodes.recorder_node:main',
+            'batch_sweep = gear_rig_sim.cli.batch_sweep:main',
+            'replay = gear_rig_sim.cli.replay:main',
+            'paper_study = gear_rig_sim.study.paper_study:main',
+            'demo = gear_rig_sim.cli.demo:main',
+            'recover = gear_rig_sim.nodes.recorder_node:recover_main',
         ],
     },
 )

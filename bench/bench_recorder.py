@@ -33,7 +33,7 @@ sys.path.insert(0, str(REPO / 'test'))
 
 from benchlib import machine                     # noqa: E402
 from gear_rig_sim import bag as bagmod           # noqa: E402
-from gear_rig_sim import interface as I          # noqa: E402
+from gear_rig_sim.common import interface as I          # noqa: E402
 
 
 def joint_state_payloads(n_distinct=1000):
@@ -79,7 +79,7 @@ def bench_callback_path(n: int) -> dict:
     import rclpy
     from rclpy.context import Context
     from rclpy.parameter import Parameter
-    from gear_rig_sim.recorder_node import RecorderNode
+    from gear_rig_sim.nodes.recorder_node import RecorderNode
     payloads = joint_state_payloads()
     tmp = Path(tempfile.mkdtemp(prefix='bench_rec_'))
     ctx = Context()
@@ -90,7 +90,7 @@ def bench_callback_path(n: int) -> dict:
             Parameter('topic_prefixes', value=['']), Parameter('diagnostics_period', value=0.0)])
         index = node.bag.add_topic('/joint_states', 'sensor_msgs/msg/JointState',
                                    bagmod.message_definition('sensor_msgs/msg/JointState'))
-        from gear_rig_sim.recorder_node import MODE_TRUSTED_STAMP, TopicState
+        from gear_rig_sim.nodes.recorder_node import MODE_TRUSTED_STAMP, TopicState
         st = TopicState('/joint_states', 'sensor_msgs/msg/JointState', index, MODE_TRUSTED_STAMP)
         node._streams[index] = (-1, time.monotonic())
         cb = node._make_callback(st)
@@ -256,7 +256,7 @@ def main(argv=None) -> int:
     print(f'machine: {machine()}', flush=True)
     if 'ROS_DOMAIN_ID' not in os.environ:
         # the same exclusive per-machine claim the pytest sessions use (held until exit)
-        from gear_rig_sim.ros_domain import claim_domain_id
+        from gear_rig_sim.common.ros_domain import claim_domain_id
         domain, _lock = claim_domain_id()
         globals()['_domain_lock'] = _lock
         os.environ['ROS_DOMAIN_ID'] = str(domain)

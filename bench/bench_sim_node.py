@@ -27,7 +27,7 @@ import numpy as np
 
 def kernel_steps_per_s(values, seconds=2.0):
     from gear_rig_sim.model import GearPair
-    from gear_rig_sim.model.sweep import Rig
+    from gear_rig_sim.model.rig import Rig
     g = GearPair.from_values(values)
     rig = Rig(g)
     buf = np.empty(1000)
@@ -54,7 +54,7 @@ def run(seconds, rtf, extra, domain):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from gear_rig_sim import interface as I
+    from gear_rig_sim.common import interface as I
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     args = [sim_executable(), '--ros-args', '-p', f'real_time_factor:={rtf}',
             '-p', 'diagnostics_period:=1.0'] + sum((['-p', e] for e in extra), [])

@@ -20,7 +20,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from gear_rig_sim.model.sweep import SweepSpec, run_many, run_sweep, sweep_plan  # noqa: E402
+from gear_rig_sim.sweep.grid import sweep_plan  # noqa: E402
+from gear_rig_sim.sweep.runner import SweepSpec, run_many, run_sweep  # noqa: E402
 
 TARGET_S = 15.0
 

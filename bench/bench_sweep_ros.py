@@ -33,8 +33,10 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from gear_rig_sim.model.sweep import SweepSpec, run_sweep, sweep_plan, write_csv  # noqa: E402
-from gear_rig_sim.ros_domain import claim_domain_id, isolated_env  # noqa: E402
+from gear_rig_sim.sweep.grid import sweep_plan  # noqa: E402
+from gear_rig_sim.sweep.results import write_csv  # noqa: E402
+from gear_rig_sim.sweep.runner import SweepSpec, run_sweep  # noqa: E402
+from gear_rig_sim.common.ros_domain import claim_domain_id, isolated_env  # noqa: E402
 
 TARGET_RATIO = 2.0
 

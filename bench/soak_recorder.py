@@ -30,7 +30,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     print(f'machine: {machine()}', flush=True)
     if 'ROS_DOMAIN_ID' not in os.environ:
-        from gear_rig_sim.ros_domain import claim_domain_id
+        from gear_rig_sim.common.ros_domain import claim_domain_id
         domain, lock = claim_domain_id()
         globals()['_domain_lock'] = lock
         os.environ['ROS_DOMAIN_ID'] = str(domain)

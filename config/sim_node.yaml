@@ -1,5 +1,5 @@
 # sim_node parameters: the defaults, which reproduce Table 1 of the paper.
-# Generated from gear_rig_sim/model/params.py by `python -m gear_rig_sim.param_docs
+# Generated from gear_rig_sim/model/params.py by `python -m gear_rig_sim.cli.param_docs
 # --write`; use it as a template for --ros-args --params-file.
 sim_node:
   ros__parameters:

@@ -5,7 +5,7 @@
 
 sim_node runs as fast as it can (the sweep steps it), recorder_node writes the bag, and
 sweep_node runs the preset from config/ and exits; the launch then shuts the rest down. This is
-what ``make demo`` (``gear_rig_sim.demo``) does without ros2 launch, which is not installable
+what ``make demo`` (``gear_rig_sim.cli.demo``) does without ros2 launch, which is not installable
 from PyPI; the demo additionally waits for the recorder before starting the sweep.
 """
 import os

@@ -14,7 +14,7 @@ import tempfile
 
 import pytest
 
-from gear_rig_sim.ros_domain import claim_domain_id, isolated_env
+from gear_rig_sim.common.ros_domain import claim_domain_id, isolated_env
 
 _domain_lock_file = None
 _domain_id = None

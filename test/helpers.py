@@ -34,7 +34,7 @@ class RigHarness:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.parameter import Parameter
 
-        from gear_rig_sim.sim_node import SimNode
+        from gear_rig_sim.nodes.sim_node import SimNode
         self.context = context
         self.timeout = timeout
         params = [Parameter(k, value=v) for k, v in (sim_overrides or {}).items()]

@@ -11,9 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gear_rig_sim.batch_sweep import main
-from gear_rig_sim.model.analysis import summarize
-from gear_rig_sim.model.sweep import CSV_COLUMNS, SweepSpec, read_csv, run_sweep, write_csv
+from gear_rig_sim.cli.batch_sweep import main
+from gear_rig_sim.sweep.summary import summarize
+from gear_rig_sim.sweep.results import CSV_COLUMNS, read_csv, write_csv
+from gear_rig_sim.sweep.runner import SweepSpec, run_sweep
 
 REQUIRED_COLUMNS = (
     'direction', 'mesh_frequency_hz', 'odte_m', 'dte_rms_m', 'dte_mean_m', 'dte_min_m',
@@ -238,7 +239,7 @@ def test_numerical_fault_ends_the_sweep_writes_rows_so_far_and_exits_1(nc_sweep,
 
 
 def test_separate_multivalued_bands_are_not_merged():
-    from gear_rig_sim.model.analysis import multivalued_bands, summarize
+    from gear_rig_sim.sweep.summary import multivalued_bands, summarize
     rows = []
     odte_up = [1, 1, 1, 1, 1, 1]
     odte_down = [3, 1, 1, 3, 3, 1]          # differs at 100 Hz and at 400-500 Hz

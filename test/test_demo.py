@@ -1,10 +1,12 @@
 """The README's main job, reduced: three processes, a recorded sweep, consistent outputs."""
 import json
+from pathlib import Path
 
 import pytest
 
-from gear_rig_sim import demo
-from gear_rig_sim.model.sweep import SweepSpec, read_csv, run_sweep
+from gear_rig_sim.cli import demo
+from gear_rig_sim.sweep.runner import SweepSpec, run_sweep
+from gear_rig_sim.sweep.results import read_csv
 
 
 @pytest.mark.slow
@@ -19,13 +21,15 @@ def test_demo_leaves_a_consistent_run_folder(tmp_path, capsys):
         assert (run / name).is_file(), name
     assert (run / 'odte_vs_fm.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
     rows = read_csv(run / 'sweep.csv')
+    # the golden bytes, written by batch_sweep for this grid before the package was reorganised
+    golden = Path(__file__).parent / 'golden' / 'golden_demo_test_NC.csv'
+    assert (run / 'sweep.csv').read_bytes() == golden.read_bytes()
     # the ROS sweep is the offline sweep, point for point
     offline = run_sweep(SweepSpec(f_start=2100, f_stop=2400, ratio=1.05, direction='updown',
                                   settle_steps=20000, average_steps=5000))
     assert [r['odte_m'] for r in rows] == [r['odte_m'] for r in offline]
     # the bag holds every point's result and every DTE batch, readable by rosbags
     from rosbags.highlevel import AnyReader
-    from pathlib import Path
     with AnyReader([Path(run / 'bag')]) as reader:
         odte = {}
         batches = 0

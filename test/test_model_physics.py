@@ -8,8 +8,10 @@ from gear_rig_sim.model import GearPair, ParameterError
 from gear_rig_sim.model import kernel as K
 from gear_rig_sim.model.gear_pair import stiffness_harmonics, stiffness_wave
 from gear_rig_sim.model.metrics import from_accumulator, new_accumulator
-from gear_rig_sim.model.params import validate
-from gear_rig_sim.model.sweep import Rig, SweepSpec, frequency_grid, run_sweep
+from gear_rig_sim.model.gear_pair import validate
+from gear_rig_sim.model.rig import Rig
+from gear_rig_sim.sweep.runner import SweepSpec, run_sweep
+from gear_rig_sim.sweep.grid import frequency_grid
 
 from reference_model import Reference, dp5_step, dte_stats
 

@@ -8,8 +8,8 @@ import struct
 import numpy as np
 import pytest
 
-from gear_rig_sim import paper_study as ps
-from gear_rig_sim.model.sweep import CSV_COLUMNS, read_csv
+from gear_rig_sim.study import paper_study as ps
+from gear_rig_sim.sweep.results import CSV_COLUMNS, read_csv
 
 # 2000, 2600, 3380 Hz up and down, 1000 steps a point: the whole study in seconds
 TINY = ['--quick', '--f-start', '2000', '--f-stop', '3500', '--ratio', '1.3',

@@ -1,7 +1,7 @@
 """The config file, the parameter doc and the README table are the parameter table, rendered."""
 import yaml
 
-from gear_rig_sim import param_docs
+from gear_rig_sim.cli import param_docs
 from gear_rig_sim.model.params import PARAMETERS
 
 
@@ -9,7 +9,7 @@ def test_generated_files_are_up_to_date():
     for path, text in param_docs.targets().items():
         assert path.read_text() == text, (
             f'{path.name} drifted from the parameter table: run '
-            '`python -m gear_rig_sim.param_docs --write`')
+            '`python -m gear_rig_sim.cli.param_docs --write`')
 
 
 def test_config_yaml_loads_as_ros_parameters_with_every_default():

@@ -18,7 +18,7 @@ import yaml
 from helpers import spin_until
 
 from gear_rig_sim import bag as bagmod
-from gear_rig_sim import interface as I
+from gear_rig_sim.common import interface as I
 
 TIMEOUT = 10.0
 RIG = [f'/{t}' for t in (I.JOINT_STATES, I.MESH_STATE, I.CLUTCH_STATES, I.CLUTCH_ENGAGED,
@@ -89,7 +89,7 @@ def dte_header(msg):
 
 def make_recorder(context, out, **params):
     from rclpy.parameter import Parameter
-    from gear_rig_sim.recorder_node import RecorderNode
+    from gear_rig_sim.nodes.recorder_node import RecorderNode
     params.setdefault('output', str(out))
     return RecorderNode(context=context, parameter_overrides=[
         Parameter(k, value=v) for k, v in params.items()])
@@ -109,7 +109,7 @@ class SimRecording:
         from std_msgs.msg import Float64MultiArray
         from std_srvs.srv import Trigger
 
-        from gear_rig_sim.sim_node import SimNode
+        from gear_rig_sim.nodes.sim_node import SimNode
 
         sim_params = {'paused': True, 'diagnostics_period': 0.1, 'clutch_config': 'CB',
                       'excitation': 'driver', 'step_ticks': ticks}
@@ -270,7 +270,7 @@ def test_split_by_size_and_duration_give_readable_files_with_consistent_metadata
 def test_stamp_and_dte_batch_peek_read_the_serialized_bytes():
     from rclpy.serialization import serialize_message
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-    from gear_rig_sim.cdr_peek import dte_batch_peek, stamp_ns
+    from gear_rig_sim.common.cdr import dte_batch_peek, stamp_ns
     assert stamp_ns(joint_state_bytes(1234)) == 1234 * 1_000_000
     for label in ('', 'dte_m', 'x' * 13):       # label lengths move the data's alignment
         m = Float64MultiArray()
@@ -347,7 +347,7 @@ def test_unknown_type_missing_topic_and_incompatible_qos_warn_and_recording_goes
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
-    from gear_rig_sim import recorder_node
+    from gear_rig_sim.nodes import recorder_node
 
     real_import = recorder_node.import_message_type
 
@@ -593,7 +593,7 @@ def index_values(path, entity, timeline):
 
 
 def write_sweep_csv(path, points):
-    from gear_rig_sim.model.sweep import CSV_COLUMNS
+    from gear_rig_sim.sweep.results import CSV_COLUMNS
     import csv
     with open(path, 'w', newline='') as f:
         w = csv.DictWriter(f, fieldnames=CSV_COLUMNS, restval='0')
@@ -667,7 +667,7 @@ def test_rerun_mcap_convert_of_a_recorded_bag_plots_with_names_on_a_duration_tim
 
 
 def test_docs_list_every_recorder_parameter():
-    from gear_rig_sim.recorder_node import PARAMETERS
+    from gear_rig_sim.nodes.recorder_node import PARAMETERS
     doc = (Path(__file__).resolve().parents[1] / 'docs' / 'recording.md').read_text()
     missing = [name for name, _, _ in PARAMETERS if f'| `{name}` |' not in doc]
     assert not missing, f'docs/recording.md does not document {missing}'

@@ -15,7 +15,7 @@ NODE_NAME = 'rig_under_test'
 TIMEOUT = 10.0
 
 pytestmark = pytest.mark.skipif(
-    not importlib.util.find_spec('gear_rig_sim.sim_node'), reason='sim_node not written yet')
+    not importlib.util.find_spec('gear_rig_sim.nodes.sim_node'), reason='sim_node not written yet')
 
 
 def installed_executable(exe):

@@ -6,12 +6,12 @@ import pytest
 from helpers import spin_until
 from reference_model import dte_stats
 
-from gear_rig_sim import interface as I
+from gear_rig_sim.common import interface as I
 from gear_rig_sim.model import GearPair
 from gear_rig_sim.model import kernel as K
 from gear_rig_sim.model.metrics import from_accumulator, new_accumulator
 from gear_rig_sim.model.params import PARAMETERS, describe
-from gear_rig_sim.model.sweep import Rig
+from gear_rig_sim.model.rig import Rig
 
 TIMEOUT = 10.0
 
@@ -31,7 +31,7 @@ class Probe:
         from std_srvs.srv import Trigger
         import rclpy
 
-        from gear_rig_sim.sim_node import SimNode
+        from gear_rig_sim.nodes.sim_node import SimNode
         params = [Parameter(k, value=v) for k, v in overrides.items()]
         self.sim = SimNode(context=context, parameter_overrides=params)
         self.client = rclpy.create_node('probe', context=context)

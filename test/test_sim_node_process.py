@@ -10,7 +10,7 @@ import yaml
 from helpers import spin_until
 from test_ros_run import installed_executable
 
-from gear_rig_sim import interface as I
+from gear_rig_sim.common import interface as I
 
 TIMEOUT = 15.0
 

@@ -11,14 +11,16 @@ import pytest
 
 from helpers import RigHarness, spin_until
 
-from gear_rig_sim import interface as I
+from gear_rig_sim.common import interface as I
 from gear_rig_sim.model import GearPair
 from gear_rig_sim.model import kernel as K
-from gear_rig_sim.model.analysis import summarize
+from gear_rig_sim.sweep.summary import summarize
 from gear_rig_sim.model.metrics import accumulate_samples, from_accumulator, new_accumulator
 from gear_rig_sim.model.params import ParameterError
-from gear_rig_sim.model.sweep import (CSV_COLUMNS, Rig, SweepSpec, frequency_grid, read_csv,
-                                      run_sweep, write_csv)
+from gear_rig_sim.model.rig import Rig
+from gear_rig_sim.sweep.grid import frequency_grid
+from gear_rig_sim.sweep.results import CSV_COLUMNS, read_csv, write_csv
+from gear_rig_sim.sweep.runner import SweepSpec, run_sweep
 
 TIMEOUT = 30.0
 #: Across the NC resonance with small windows (48 points, 1.2e6 steps).
@@ -55,7 +57,7 @@ def rig(rclpy_context):
 
 
 def run_in_process(h, tmp_path, **params):
-    from gear_rig_sim.sweep_node import SweepNode
+    from gear_rig_sim.nodes.sweep_node import SweepNode
     node = h.add(SweepNode(context=h.context, parameter_overrides=sweep_params(tmp_path,
                                                                                 **params)))
     assert h.spin(lambda: node.state not in ('idle', 'running'), TIMEOUT), 'sweep never ended'
@@ -67,7 +69,7 @@ def test_cdr_parser_reads_what_rclpy_serializes():
     from rclpy.serialization import serialize_message
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-    from gear_rig_sim.cdr_peek import float64_multiarray_values, split_dte_batch
+    from gear_rig_sim.common.cdr import float64_multiarray_values, split_dte_batch
     rng = np.random.default_rng(1)
     for labels in ([], ['a'], ['dte_m'], ['xyz', ''], ['abcd', 'efghijk', 'l']):
         for n in (0, 1, 3, 17, 1016):
@@ -109,7 +111,7 @@ def test_accumulate_samples_is_the_kernel_bit_for_bit(values):
 
 
 def test_tick_plan_makes_the_average_window_one_tick():
-    from gear_rig_sim.sweep_node import MAX_CALL_TICKS, tick_plan
+    from gear_rig_sim.nodes.sweep_node import MAX_CALL_TICKS, tick_plan
     assert tick_plan(100_000, 10_000) == [(10_000, 11)]
     assert tick_plan(0, 5000) == [(5000, 1)]
     assert tick_plan(7000, 3000) == [(3000, 2), (1000, 1), (3000, 1)]
@@ -122,7 +124,7 @@ def test_tick_plan_makes_the_average_window_one_tick():
 
 
 def test_point_layout_constants_follow_the_csv_columns():
-    from gear_rig_sim import sweep_node as S
+    from gear_rig_sim.nodes import sweep_node as S
     assert S.POINT_FIELDS == tuple(c for c in CSV_COLUMNS if c != 'status')
     assert S.POINT_SIZE == len(S.POINT_FIELDS)
     for name, idx in [(n, getattr(S, n)) for n in dir(S) if n.startswith('P_')]:
@@ -143,7 +145,7 @@ def test_point_layout_constants_follow_the_csv_columns():
     ({'output_dir': '/nonexistent/dir'}, 'output_dir', 'not a directory'),
 ])
 def test_bad_sweep_parameters_are_refused_by_name(params, name, words, tmp_path):
-    from gear_rig_sim.sweep_node import make_config, PARAMETERS
+    from gear_rig_sim.nodes.sweep_node import make_config, PARAMETERS
     values = {k: v[0] for k, v in PARAMETERS.items()}
     values.update({"output_dir": str(tmp_path), **params})
     with pytest.raises(ParameterError) as err:
@@ -152,7 +154,7 @@ def test_bad_sweep_parameters_are_refused_by_name(params, name, words, tmp_path)
 
 
 def test_points_parameter_gives_a_log_grid(tmp_path):
-    from gear_rig_sim.sweep_node import make_config, PARAMETERS
+    from gear_rig_sim.nodes.sweep_node import make_config, PARAMETERS
     values = {k: v[0] for k, v in PARAMETERS.items()}
     values.update(output_dir=str(tmp_path), f_start=1000.0, f_stop=4000.0, points=5)
     cfg = make_config(values.__getitem__)
@@ -168,7 +170,7 @@ def test_sweep_equals_run_sweep_and_topics_csv_and_summary_agree(rig, tmp_path, 
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray, String
 
-    from gear_rig_sim import sweep_node as S
+    from gear_rig_sim.nodes import sweep_node as S
     h = rig()
     odte = h.record('/sweep/odte', JointState)
     points = h.record('/sweep/point', Float64MultiArray)
@@ -295,7 +297,7 @@ def test_sim_refusing_a_speed_mid_sweep_keeps_the_completed_rows(rig, tmp_path, 
 
 def test_stop_and_start_services(rig, tmp_path, nc_reference):
     from std_srvs.srv import Trigger
-    from gear_rig_sim.sweep_node import SweepNode
+    from gear_rig_sim.nodes.sweep_node import SweepNode
     h = rig()
     node = h.add(SweepNode(context=h.context, parameter_overrides=sweep_params(tmp_path)))
     assert h.spin(lambda: len(node.rows) >= 3)
@@ -319,7 +321,7 @@ def test_stop_and_start_services(rig, tmp_path, nc_reference):
 def test_the_running_parameter_starts_and_stops_a_sweep(rig, tmp_path, nc_reference):
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
-    from gear_rig_sim.sweep_node import SweepNode
+    from gear_rig_sim.nodes.sweep_node import SweepNode
     h = rig()
     node = h.add(SweepNode(context=h.context, parameter_overrides=sweep_params(
         tmp_path, autostart=False)))
@@ -384,7 +386,7 @@ def test_live_mode_needs_whole_ticks(rig, tmp_path):
 
 
 def test_a_lost_batch_fails_the_point_loudly(rig, tmp_path, nc_reference):
-    from gear_rig_sim.sweep_node import SweepNode
+    from gear_rig_sim.nodes.sweep_node import SweepNode
     h = rig()
     node = SweepNode(context=h.context, parameter_overrides=sweep_params(tmp_path))
     seen = [0]
@@ -404,7 +406,7 @@ def test_a_lost_batch_fails_the_point_loudly(rig, tmp_path, nc_reference):
 
 def test_another_client_changing_the_sim_mid_sweep_is_caught(rig, tmp_path):
     from rclpy.parameter import Parameter
-    from gear_rig_sim.sweep_node import SweepNode
+    from gear_rig_sim.nodes.sweep_node import SweepNode
     h = rig()
     node = h.add(SweepNode(context=h.context, parameter_overrides=sweep_params(tmp_path)))
     assert h.spin(lambda: len(node.rows) >= 2)
@@ -414,7 +416,7 @@ def test_another_client_changing_the_sim_mid_sweep_is_caught(rig, tmp_path):
 
 
 def test_a_vanished_sim_and_a_point_timeout_name_the_point(rig, tmp_path):
-    from gear_rig_sim.sweep_node import SweepNode
+    from gear_rig_sim.nodes.sweep_node import SweepNode
     h = rig()
     node = h.add(SweepNode(context=h.context, parameter_overrides=sweep_params(tmp_path)))
     assert h.spin(lambda: len(node.rows) >= 2)
@@ -589,7 +591,7 @@ PRESETS = {'nc': ('NC', 'none'), 'nc_driver': ('NC', 'driver'), 'nc_load': ('NC'
 
 
 def test_presets_load_as_params_files_and_say_what_they_name(rclpy_context, tmp_path):
-    from gear_rig_sim.sweep_node import SweepNode
+    from gear_rig_sim.nodes.sweep_node import SweepNode
     config = Path(__file__).resolve().parents[1] / 'config'
     found = {p.stem.removeprefix('sweep_') for p in config.glob('sweep_*.yaml')}
     assert found == set(PRESETS)
@@ -610,7 +612,7 @@ def test_presets_load_as_params_files_and_say_what_they_name(rclpy_context, tmp_
 
 
 def test_rpm_speeds_become_mesh_frequencies_with_the_sims_teeth(tmp_path):
-    from gear_rig_sim.sweep_node import make_config, PARAMETERS
+    from gear_rig_sim.nodes.sweep_node import make_config, PARAMETERS
     values = {k: v[0] for k, v in PARAMETERS.items()}
     values.update(output_dir=str(tmp_path), f_start=2400.0, f_stop=3600.0, ratio=1.5,
                   speed_unit='rpm', direction='up')

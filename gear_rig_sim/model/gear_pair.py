@@ -28,7 +28,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from . import kernel as K
-from .params import ParameterError, validate
+from .params import BY_NAME, ParameterError, check_values, model_defaults
 
 
 def stiffness_wave(values: Mapping[str, Any]) -> tuple[float, float]:
@@ -275,3 +275,17 @@ def check_stability(v: Mapping[str, Any]) -> None:
         raise ParameterError(
             'dt', f'{v["dt"]:g} s is unstable for {v["integrator"]} on the stiffest mode '
             f'({f_max:.0f} Hz at peak mesh stiffness); it needs dt <= {limit:.3g} s')
+
+
+def validate(values: Mapping[str, Any]) -> dict[str, Any]:
+    """Check a complete or partial set of model values, merged over the defaults.
+
+    Raises :class:`ParameterError` naming the first offending parameter. Checks combinations as
+    well as single values, including integrator stability of the stiffest linearised mode.
+    Returns the complete, coerced model value set; names of sim_node settings are ignored.
+    """
+    full = model_defaults()
+    full.update(check_values({k: v for k, v in values.items() if BY_NAME.get(k) is None
+                              or BY_NAME[k].group == 'model'}))
+    check_stability(full)
+    return full

@@ -3,7 +3,8 @@
 Every physical and operating quantity of the rig is a :class:`Param` here, with its SI unit, a
 description, a default and its valid range. ``sim_node`` declares exactly these as ROS parameters,
 ``config/sim_node.yaml`` and the README table are generated from (and tested against) this list,
-and :func:`validate` is the single place where a set of values is checked.
+and :func:`check_values` is the single place where values are checked one by one
+(:func:`gear_rig_sim.model.gear_pair.validate` adds the checks of combinations).
 
 Defaults reproduce Table 1 and section 3 of the paper (an identical pair of 50-tooth spur gears).
 """
@@ -181,22 +182,6 @@ def check_values(values: Mapping[str, Any]) -> dict[str, Any]:
             raise ParameterError(name, 'unknown parameter')
         out[name] = p.check(value)
     return out
-
-
-def validate(values: Mapping[str, Any]) -> dict[str, Any]:
-    """Check a complete or partial set of model values, merged over the defaults.
-
-    Raises :class:`ParameterError` naming the first offending parameter. Checks combinations as
-    well as single values, including integrator stability of the stiffest linearised mode.
-    Returns the complete, coerced model value set.
-    """
-    full = model_defaults()
-    full.update(check_values({k: v for k, v in values.items() if BY_NAME.get(k) is None
-                              or BY_NAME[k].group == 'model'}))
-    # combination checks live with the model, which knows its modes
-    from .gear_pair import check_stability
-    check_stability(full)
-    return full
 
 
 def describe(p: Param) -> str:

@@ -78,14 +78,31 @@ class Rig:
 
     def advance(self, steps: int, dte_out: np.ndarray | None = None,
                 acc: np.ndarray | None = None) -> Tick:
-        """Run ``steps`` steps as one tick, accumulating into ``acc`` (a fresh window if None).
+        """Run ``steps`` steps as one tick; ``acc`` (if given) is started afresh for it.
 
         On a fault nothing of the call is committed: the state and clock are rolled back to
         the call's start and :class:`NumericalFault` is raised.
         """
         if acc is None:
             acc = self._scratch
+        K.init_accumulator(self.y, self.clock, self.model.p, acc)
+        return self._advance(steps, dte_out, acc)
+
+    def run(self, steps: int, dte_out: np.ndarray | None = None,
+            acc: np.ndarray | None = None) -> Tick:
+        """Like :meth:`advance`, but a given ``acc`` goes on accumulating (a window over calls)."""
+        if acc is None:
+            acc = self._scratch
             K.init_accumulator(self.y, self.clock, self.model.p, acc)
+        return self._advance(steps, dte_out, acc)
+
+    def measure(self, steps: int, dte_out: np.ndarray | None = None) -> WindowStats:
+        """Window statistics over the next ``steps`` steps (the DTE samples into ``dte_out``)."""
+        acc = new_accumulator()
+        self.advance(steps, dte_out, acc)
+        return from_accumulator(acc)
+
+    def _advance(self, steps, dte_out, acc) -> Tick:
         y0, c0 = self.y.copy(), self.clock.copy()
         dte_before = float(acc[K.A_LAST_DTE])
         out = np.empty(0) if dte_out is None else dte_out
@@ -95,15 +112,3 @@ class Rig:
             self.clock[:] = c0
             raise NumericalFault(status, int(c0[K.C_STEP]) + done, done)
         return Tick(steps, dte_before, float(c0[K.C_FM]), float(self.clock[K.C_FM]))
-
-    def run(self, steps: int, dte_out: np.ndarray | None = None,
-            acc: np.ndarray | None = None) -> None:
-        """Advance without rollback bookkeeping for the caller (a sweep's settle window)."""
-        self.advance(steps, dte_out, acc)
-
-    def measure(self, steps: int, dte_out: np.ndarray | None = None) -> WindowStats:
-        """Window statistics over the next ``steps`` steps (the DTE samples into ``dte_out``)."""
-        acc = new_accumulator()
-        K.init_accumulator(self.y, self.clock, self.model.p, acc)
-        self.advance(steps, dte_out, acc)
-        return from_accumulator(acc)

@@ -1,7 +1,7 @@
 """Matplotlib figures of sweep results (Agg backend, no display needed)."""
 from __future__ import annotations
 
-from .model.analysis import branch
+from ..sweep.summary import branch
 
 
 def plot_odte(rows, summary, path, title='ODTE against mesh frequency', ax=None, label=''):

@@ -1,11 +1,11 @@
 """sim_node: the gear rig as a ROS 2 node.
 
-The node holds no physics: it advances :class:`gear_rig_sim.model.sweep.Rig` (the compiled core)
+The node holds no physics: it advances :class:`gear_rig_sim.model.rig.Rig` (the compiled core)
 in fixed ticks of ``steps_per_tick`` integration steps, paced against the wall clock at
 ``real_time_factor`` (0 runs as fast as the machine allows), and publishes what the core observes.
 Parameter changes are validated by the model's own table, then take effect at the next tick
 boundary; the tick that first ran with them carries the new revision in its ``dte_batch`` header.
-Topics, the ``dte_batch`` layout and the services are listed in :mod:`gear_rig_sim.interface`.
+Topics, the ``dte_batch`` layout and the services are listed in :mod:`gear_rig_sim.common.interface`.
 """
 from __future__ import annotations
 
@@ -30,12 +30,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 
-from . import interface as I
-from .model import kernel as K
-from .model.gear_pair import GearPair, pack
-from .model.metrics import new_accumulator
-from .model.params import BY_NAME, PARAMETERS, ParameterError, check_values, describe, validate
-from .model.sweep import Rig, fault_reason
+from ..common import interface as I
+from ..model import kernel as K
+from ..model.gear_pair import GearPair, pack
+from ..model.metrics import new_accumulator
+from ..model.gear_pair import validate
+from ..model.params import BY_NAME, PARAMETERS, ParameterError, check_values, describe
+from ..model.rig import NumericalFault, Rig
 
 #: In fast mode one timer callback runs ticks for at most this long, so services and parameter
 #: sets are served between slices.
@@ -235,9 +236,7 @@ class SimNode(Node):
 
     def _reinitialise(self, reason: str) -> None:
         """Static equilibrium at phase 0, at the current mesh frequency; sim time runs on."""
-        self._rig.y[:] = self._model.static_equilibrium(0.0)
-        f = self._values['mesh_frequency']
-        self._rig.clock[:] = [0.0, f, f, self._rig.clock[K.C_STEP]]
+        self._rig.reinitialise(self._values['mesh_frequency'])
         self._epoch += 1
         self._reinit_reason = reason
         self._fault = None
@@ -282,23 +281,15 @@ class SimNode(Node):
     def _run_tick(self) -> bool:
         """One tick: apply pending changes, advance, publish. False on a numerical fault."""
         self._apply_pending()
-        rig = self._rig
-        p = self._model.p
         n = self._values['steps_per_tick']
         dt_ns = int(round(self._values['dt'] * 1e9))
-        y0 = rig.y.copy()
-        c0 = rig.clock.copy()
         acc = self._acc
-        K.init_accumulator(rig.y, rig.clock, p, acc)
-        dte_before = acc[K.A_LAST_DTE]
-        fm0 = rig.clock[K.C_FM]
-        status, done = K.advance(rig.y, rig.clock, p, n, self._dte, acc)
-        if status != K.STATUS_OK:
-            # publish nothing of this tick: roll back to its start and hold there
-            rig.y[:] = y0
-            rig.clock[:] = c0
-            self._fault = (f'{fault_reason(status, rig.clock)} (+{done} steps into tick '
-                           f'{self._tick + 1}); reset to recover')
+        try:
+            tick = self._rig.advance(n, self._dte, acc)
+        except NumericalFault as exc:
+            # the rig rolled back to the tick's start: publish nothing of it and hold there
+            self._fault = (f'{exc} (+{exc.steps_done} steps into tick {self._tick + 1}); '
+                           'reset to recover')
             self.get_logger().error('numerical fault: ' + self._fault)
             self._publish_diagnostics()
             return False
@@ -307,7 +298,7 @@ class SimNode(Node):
         self._tick += 1
         self._steps += n
         self._sim_ns += n * dt_ns
-        self._publish_batch(first_step, first_ns, fm0, dte_before, acc, n)
+        self._publish_batch(first_step, first_ns, tick, acc)
         w = self._window
         w['steps'] += n
         w['separated'] += acc[K.A_SEPARATED]
@@ -323,15 +314,16 @@ class SimNode(Node):
         return True
 
     # ------------------------------------------------------------------ publishing
-    def _publish_batch(self, first_step, first_ns, fm0, dte_before, acc, n):
+    def _publish_batch(self, first_step, first_ns, tick, acc):
+        n = tick.steps
         head = np.empty(I.DTE_HEADER_SIZE)
         head[I.H_SEQUENCE] = self._tick
         head[I.H_FIRST_STEP] = first_step
         head[I.H_FIRST_TIME] = first_ns * 1e-9
         head[I.H_DT] = self._values['dt']
-        head[I.H_MESH_FREQUENCY] = fm0
+        head[I.H_MESH_FREQUENCY] = tick.mesh_frequency_start
         head[I.H_REVISION] = self._applied_revision
-        head[I.H_DTE_BEFORE] = dte_before
+        head[I.H_DTE_BEFORE] = tick.dte_before
         head[I.H_HALF_BACKLASH] = self._model.half_backlash
         head[I.H_CLUTCH_IN_DISENGAGED] = acc[K.A_IN_DISENGAGED]
         head[I.H_CLUTCH_OUT_DISENGAGED] = acc[K.A_OUT_DISENGAGED]
@@ -340,7 +332,7 @@ class SimNode(Node):
         head[I.H_SUM_THETA1] = acc[K.A_SUM_THETA1]
         head[I.H_SUM_THETA2] = acc[K.A_SUM_THETA2]
         head[I.H_EPOCH] = self._epoch
-        head[I.H_MESH_FREQUENCY_END] = self._rig.clock[K.C_FM]
+        head[I.H_MESH_FREQUENCY_END] = tick.mesh_frequency_end
         msg = Float64MultiArray()
         msg.layout.dim = [MultiArrayDimension(label='dte_m', size=n, stride=n)]
         msg.layout.data_offset = I.DTE_HEADER_SIZE

@@ -47,9 +47,9 @@ from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from rclpy.signals import SignalHandlerOptions
 
-from . import bag as bagmod
-from .cdr_peek import dte_batch_peek, stamp_ns
-from .interface import (CLOCK, CLUTCH_ENGAGED, CLUTCH_STATES, DIAGNOSTICS, DTE_BATCH,
+from .. import bag as bagmod
+from ..common.cdr import dte_batch_peek, stamp_ns
+from ..common.interface import (CLOCK, CLUTCH_ENGAGED, CLUTCH_STATES, DIAGNOSTICS, DTE_BATCH,
                         JOINT_STATES, MESH_STATE)
 
 NODE_NAME = 'recorder_node'

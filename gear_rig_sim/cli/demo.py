@@ -16,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from .ros_domain import claim_domain_id, isolated_env
+from ..common.ros_domain import claim_domain_id, isolated_env
 
 QUICK = dict(f_start=1200.0, f_stop=3400.0, ratio=1.02, settle_steps=50_000,
              average_steps=10_000)
@@ -178,8 +178,8 @@ def main(argv=None) -> int:
     if code != 0:
         return code
     print(f'demo: sweep done in {time.monotonic() - t0:.1f} s')
-    from .model.sweep import read_csv
-    from .plots import plot_odte
+    from ..sweep.results import read_csv
+    from ..viz.plots import plot_odte
     csv_path = run_dir / 'sweep.csv'
     summary_path = run_dir / 'sweep.json'
     rows = read_csv(csv_path)

@@ -33,11 +33,14 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .batch_sweep import _atomic_write, _number
-from .model.analysis import BAND_TOLERANCE, JUMP_RATIO, branch, find_jumps, runs_of, summarize
-from .model.gear_pair import GearPair, linear_system, stable_dt_limit
-from .model.params import ParameterError, model_defaults
-from .model.sweep import SweepSpec, read_csv, run_many, sweep_plan, write_csv
+from ..cli.batch_sweep import _number
+from ..common.files import atomic_write as _atomic_write
+from ..sweep.summary import BAND_TOLERANCE, JUMP_RATIO, branch, find_jumps, runs_of, summarize
+from ..model.gear_pair import GearPair, linear_system, stable_dt_limit
+from ..model.params import ParameterError, model_defaults
+from ..sweep.grid import sweep_plan
+from ..sweep.results import read_csv, write_csv
+from ..sweep.runner import SweepSpec, run_many
 
 PROG = 'paper_study'
 DEFAULT_OUT = os.path.join('runs', 'paper_study')

@@ -34,9 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import bag as bagmod
-from . import interface as I
-from .cdr_peek import float64_multiarray_values
+from .. import bag as bagmod
+from ..common import interface as I
+from ..common.cdr import float64_multiarray_values
 
 APP_ID = 'gear_rig_sim'
 TIMELINE = 'sim_time'

@@ -21,14 +21,16 @@ import math
 import os
 import re
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from .model.analysis import format_bands, summarize
-from .model.params import MODEL_PARAMETERS, BY_NAME, ParameterError, parse_assignment
-from .model.sweep import DIRECTIONS, SweepSpec, run_many, run_sweep, sweep_plan, write_csv
+from ..sweep.summary import format_bands, summarize
+from ..model.params import MODEL_PARAMETERS, BY_NAME, ParameterError, parse_assignment
+from ..common.files import atomic_write
+from ..sweep.grid import DIRECTIONS, sweep_plan
+from ..sweep.results import write_csv
+from ..sweep.runner import SweepSpec, run_many, run_sweep
 
 PROG = 'batch_sweep'
 DEFAULT_OUT = 'batch_sweep.csv'
@@ -259,18 +261,6 @@ class _Progress:
             self.stream.flush()
 
 
-def _atomic_write(path: Path, write) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else '.',
-                               prefix=f'.{path.name}.', suffix='.tmp')
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def _write(job: _Job, rows: list[dict], argv: Sequence[str], wall: float) -> dict:
     summary = summarize(rows)
     spec = job.spec
@@ -286,13 +276,13 @@ def _write(job: _Job, rows: list[dict], argv: Sequence[str], wall: float) -> dic
     summary['csv'] = str(job.csv_path)
     summary['rows'] = len(rows)
     summary['wall_time_s'] = round(wall, 3)
-    _atomic_write(job.csv_path, lambda p: write_csv(rows, p))
+    atomic_write(job.csv_path, lambda p: write_csv(rows, p))
 
     def dump(p):
         with open(p, 'w') as fh:
             json.dump(summary, fh, indent=2)
             fh.write('\n')
-    _atomic_write(job.json_path, dump)
+    atomic_write(job.json_path, dump)
     return summary
 
 

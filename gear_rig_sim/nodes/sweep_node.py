@@ -56,7 +56,6 @@ import math
 import os
 import re
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -79,14 +78,16 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
 
-from . import interface as I
-from .model import kernel as K
-from .cdr_peek import split_dte_batch
-from .model.analysis import format_bands, summarize
-from .model.metrics import accumulate_samples, from_accumulator
-from .model.params import (BY_NAME, CLUTCH_CONFIGS, EXCITATIONS, MODEL_PARAMETERS,
+from ..common import interface as I
+from ..model import kernel as K
+from ..common.cdr import split_dte_batch
+from ..common.files import atomic_write_text
+from ..sweep.summary import format_bands, summarize
+from ..model.metrics import accumulate_samples, from_accumulator
+from ..model.params import (BY_NAME, CLUTCH_CONFIGS, EXCITATIONS, MODEL_PARAMETERS,
                            ParameterError, parse_assignment)
-from .model.sweep import CSV_COLUMNS, DIRECTIONS, sweep_plan
+from ..sweep.grid import DIRECTIONS, sweep_plan
+from ..sweep.results import CSV_COLUMNS
 
 # --- result topics ---
 ODTE_TOPIC = 'sweep/odte'
@@ -321,18 +322,6 @@ class CsvAppender:
     def close(self) -> None:
         if not self._fh.closed:
             self._fh.close()
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=str(path.parent), prefix=f'.{path.name}.', suffix='.tmp')
-    try:
-        with os.fdopen(fd, 'w') as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def point_message(row: dict) -> Float64MultiArray:
@@ -1220,7 +1209,7 @@ class SweepNode(Node):
         self._summary = summary
         text = json.dumps(summary, indent=2, default=float) + '\n'
         try:
-            _atomic_write_text(cfg.json_path, text)
+            atomic_write_text(cfg.json_path, text)
         except OSError as exc:
             self.get_logger().error(f'cannot write {cfg.json_path}: {exc}')
         if restore_ok and self.context.ok():
