@@ -40,10 +40,12 @@ class Param:
     choices: tuple = ()
     group: str = 'model'           # 'model' (the physics core) or 'node' (sim_node only)
     reinit: bool = False           # a change re-initialises the rig to static equilibrium
+    read_only: bool = False        # read once at start (a node's launch settings)
 
     @property
     def type(self) -> type:
-        return type(self.default)
+        """bool, int, float, str, or list (a list of strings)."""
+        return list if isinstance(self.default, (list, tuple)) else type(self.default)
 
     def coerce(self, value: Any) -> Any:
         """Return ``value`` as this parameter's type, or raise ParameterError.
@@ -72,13 +74,17 @@ class Param:
             if not isinstance(value, str):
                 raise ParameterError(self.name, f'expected a string, got {value!r}')
             return value
+        if t is list:
+            if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+                raise ParameterError(self.name, f'expected a list of strings, got {value!r}')
+            return list(value)
         raise TypeError(t)
 
     def check(self, value: Any) -> Any:
         """Coerce and range-check one value on its own."""
         v = self.coerce(value)
         if self.choices and v not in self.choices:
-            raise ParameterError(self.name, f'{v!r} is not one of {", ".join(self.choices)}')
+            raise ParameterError(self.name, f'{v!r} is not one of {choices_text(self.choices)}')
         if isinstance(v, (int, float)) and not isinstance(v, bool):
             if not math.isfinite(v):
                 raise ParameterError(self.name, f'{v} is not a finite number')
@@ -173,15 +179,23 @@ def model_defaults() -> dict[str, Any]:
     return defaults('model')
 
 
-def check_values(values: Mapping[str, Any]) -> dict[str, Any]:
-    """Check every value on its own and return them coerced. Unknown names are errors."""
+def check_values(values: Mapping[str, Any], table: Mapping[str, Param] | None = None
+                 ) -> dict[str, Any]:
+    """Check every value on its own against ``table`` (the sim's by default) and return them
+    coerced. Unknown names are errors."""
+    table = BY_NAME if table is None else table
     out = {}
     for name, value in values.items():
-        p = BY_NAME.get(name)
+        p = table.get(name)
         if p is None:
             raise ParameterError(name, 'unknown parameter')
         out[name] = p.check(value)
     return out
+
+
+def choices_text(choices) -> str:
+    """``NC, CI, CO, CB``; an empty-string choice shows as ``''``."""
+    return ', '.join(repr(c) if c == '' else str(c) for c in choices)
 
 
 def describe(p: Param) -> str:
@@ -190,7 +204,7 @@ def describe(p: Param) -> str:
     if p.unit not in ('-', ''):
         parts.append(f'[{p.unit}]')
     if p.choices:
-        parts.append('one of: ' + ', '.join(p.choices))
+        parts.append('one of: ' + choices_text(p.choices))
     elif p.minimum is not None or p.maximum is not None:
         lo = '-inf' if p.minimum is None else f'{p.minimum:g}'
         hi = 'inf' if p.maximum is None else f'{p.maximum:g}'

@@ -17,8 +17,7 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy._rclpy_pybind11 import RCLError
@@ -35,7 +34,8 @@ from ..model import kernel as K
 from ..model.gear_pair import GearPair, pack
 from ..model.metrics import new_accumulator
 from ..model.gear_pair import validate
-from ..model.params import BY_NAME, PARAMETERS, ParameterError, check_values, describe
+from ..model.params import BY_NAME, PARAMETERS, ParameterError
+from .ros_params import check_set, coerce_types, declare_table
 from ..model.rig import NumericalFault, Rig
 
 #: In fast mode one timer callback runs ticks for at most this long, so services and parameter
@@ -44,38 +44,12 @@ FAST_SLICE_S = 0.005
 #: At real time, at most this many overdue ticks are caught up in one callback.
 MAX_CATCH_UP = 10
 
-_PARAM_TYPES = {float: Parameter.Type.DOUBLE, int: Parameter.Type.INTEGER,
-                bool: Parameter.Type.BOOL, str: Parameter.Type.STRING}
-
-
-def descriptor(p) -> ParameterDescriptor:
-    """The ROS descriptor of a table entry: description with units, and its range.
-
-    Typing is checked by the table rather than by rclpy, so that a value of the wrong type is
-    refused with a reason that names the parameter and the type it needs.
-    """
-    d = ParameterDescriptor(name=p.name, type=_PARAM_TYPES[p.type].value,
-                            description=describe(p), dynamic_typing=True)
-    if p.type is float and p.minimum is not None and p.maximum is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=float(p.minimum),
-                                                     to_value=float(p.maximum), step=0.0)]
-    elif p.type is int and p.minimum is not None and p.maximum is not None:
-        d.integer_range = [IntegerRange(from_value=int(p.minimum), to_value=int(p.maximum),
-                                        step=1)]
-    if p.choices:
-        d.additional_constraints = 'one of: ' + ', '.join(p.choices)
-    return d
-
-
 def check_node_values(values: dict) -> None:
     """Combinations the node adds to the model's own checks."""
     dt_ns = values['dt'] * 1e9
     if abs(dt_ns - round(dt_ns)) > 1e-3:
         raise ParameterError('dt', f'{values["dt"]:g} s must be a whole number of nanoseconds, '
                              'so that /clock advances exactly')
-    for p in PARAMETERS:
-        if p.min_exclusive and p.group == 'node' and not values[p.name] > p.minimum:
-            raise ParameterError(p.name, f'must be > {p.minimum:g}')
 
 
 def stamp(ns: int) -> Time:
@@ -87,11 +61,9 @@ class SimNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('sim_node', **kwargs)
-        for p in PARAMETERS:
-            self.declare_parameter(p.name, p.default, descriptor(p))
-        values = {p.name: self.get_parameter(p.name).value for p in PARAMETERS}
-        # values from --params-file or -p bypass the callbacks: check them the same way
-        values = check_values(values)
+        # values from --params-file or -p bypass the callbacks: declare_table checks them by
+        # the same table first, and validate adds the checks of combinations
+        values = declare_table(self, PARAMETERS)
         values.update(validate(values))
         check_node_values(values)
         self._values = values
@@ -102,7 +74,7 @@ class SimNode(Node):
         self._last_change_tick = 0
         self._epoch = 0
         self._reinit_reason = 'start'
-        self.add_pre_set_parameters_callback(self._coerce_integers)
+        self.add_pre_set_parameters_callback(coerce_types(BY_NAME))
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._accept)
 
@@ -167,25 +139,10 @@ class SimNode(Node):
         return self._rig
 
     # ------------------------------------------------------------------ parameters
-    def _coerce_integers(self, params: list[Parameter]) -> list[Parameter]:
-        """``ros2 param set /sim_node clutch_stiffness 20000`` sends an integer: take it."""
-        out = []
-        for prm in params:
-            spec = BY_NAME.get(prm.name)
-            if spec is not None and spec.type is float and prm.type_ == Parameter.Type.INTEGER:
-                prm = Parameter(prm.name, Parameter.Type.DOUBLE, float(prm.value))
-            out.append(prm)
-        return out
-
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
         proposed = dict(self._values)
-        changed = {}
         try:
-            for prm in params:
-                spec = BY_NAME.get(prm.name)
-                if spec is None:
-                    continue                      # use_sim_time and the like
-                changed[prm.name] = spec.check(prm.value)
+            changed = check_set(BY_NAME, params)
             proposed.update(changed)
             if set(changed) - {'mesh_frequency', 'speed_ramp_rate', 'paused', 'step_ticks',
                                'real_time_factor', 'diagnostics_period',
