@@ -111,7 +111,7 @@ def test_accumulate_samples_is_the_kernel_bit_for_bit(values):
 
 
 def test_tick_plan_makes_the_average_window_one_tick():
-    from gear_rig_sim.nodes.sweep_node import MAX_CALL_TICKS, tick_plan
+    from gear_rig_sim.sweep.ticks import MAX_CALL_TICKS, tick_plan
     assert tick_plan(100_000, 10_000) == [(10_000, 11)]
     assert tick_plan(0, 5000) == [(5000, 1)]
     assert tick_plan(7000, 3000) == [(3000, 2), (1000, 1), (3000, 1)]
@@ -124,7 +124,7 @@ def test_tick_plan_makes_the_average_window_one_tick():
 
 
 def test_point_layout_constants_follow_the_csv_columns():
-    from gear_rig_sim.nodes import sweep_node as S
+    S = I
     assert S.POINT_FIELDS == tuple(c for c in CSV_COLUMNS if c != 'status')
     assert S.POINT_SIZE == len(S.POINT_FIELDS)
     for name, idx in [(n, getattr(S, n)) for n in dir(S) if n.startswith('P_')]:
@@ -135,8 +135,8 @@ def test_point_layout_constants_follow_the_csv_columns():
 
 
 @pytest.mark.parametrize('params,name,words', [
-    ({'f_start': 5000.0, 'f_stop': 1000.0}, 'f_start', 'below f_stop'),
-    ({'f_start': 2000.0, 'f_stop': 2000.0}, 'f_start', 'below f_stop'),
+    ({'f_start': 5000.0, 'f_stop': 1000.0}, 'f_start', 'above f_stop'),
+    ({'f_start': 2000.0, 'f_stop': 2000.0, 'points': 3}, 'points', 'below f_stop'),
     ({'direction': 'sideways'}, 'direction', 'sideways'),
     ({'points': 1}, 'points', '>= 2'),
     ({'sim_parameters': ['backlash=-1']}, 'sim_parameters', 'backlash'),
@@ -145,19 +145,19 @@ def test_point_layout_constants_follow_the_csv_columns():
     ({'output_dir': '/nonexistent/dir'}, 'output_dir', 'not a directory'),
 ])
 def test_bad_sweep_parameters_are_refused_by_name(params, name, words, tmp_path):
-    from gear_rig_sim.nodes.sweep_node import make_config, PARAMETERS
-    values = {k: v[0] for k, v in PARAMETERS.items()}
+    from gear_rig_sim.sweep.settings import make_config, PARAMETERS
+    values = {p.name: p.default for p in PARAMETERS}
     values.update({"output_dir": str(tmp_path), **params})
     with pytest.raises(ParameterError) as err:
-        make_config(values.__getitem__)
+        make_config(values)
     assert err.value.name == name and words in str(err.value), str(err.value)
 
 
 def test_points_parameter_gives_a_log_grid(tmp_path):
-    from gear_rig_sim.nodes.sweep_node import make_config, PARAMETERS
-    values = {k: v[0] for k, v in PARAMETERS.items()}
+    from gear_rig_sim.sweep.settings import make_config, PARAMETERS
+    values = {p.name: p.default for p in PARAMETERS}
     values.update(output_dir=str(tmp_path), f_start=1000.0, f_stop=4000.0, points=5)
-    cfg = make_config(values.__getitem__)
+    cfg = make_config(values)
     grid = [f for d, f in cfg.plan(50) if d == 'up']
     assert len(grid) == 5
     np.testing.assert_allclose(grid, [1000, 1414.2135, 2000, 2828.427, 4000], rtol=1e-6)
@@ -170,7 +170,7 @@ def test_sweep_equals_run_sweep_and_topics_csv_and_summary_agree(rig, tmp_path, 
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray, String
 
-    from gear_rig_sim.nodes import sweep_node as S
+    S = I
     h = rig()
     odte = h.record('/sweep/odte', JointState)
     points = h.record('/sweep/point', Float64MultiArray)
@@ -309,9 +309,14 @@ def test_stop_and_start_services(rig, tmp_path, nc_reference):
     assert 3 <= done < len(nc_reference)
     assert read_csv(tmp_path / 'sweep.csv') == nc_reference[:done]
     assert not h.call('/sweep_node/stop').success          # nothing to stop now
+    # a second sweep would overwrite the first one's CSV: refused, the file kept, unless asked
+    from rclpy.parameter import Parameter
+    refused = h.call('/sweep_node/start', Trigger)
+    assert not refused.success and 'sweep.csv exists' in refused.message
+    assert read_csv(tmp_path / 'sweep.csv') == nc_reference[:done]
     # a parameter change between sweeps, then ~/start: a fresh sweep from a reset
-    assert node.set_parameters([__import__('rclpy').parameter.Parameter(
-        'direction', value='up')])[0].successful
+    assert node.set_parameters([Parameter('direction', value='up'),
+                                Parameter('overwrite', value=True)])[0].successful
     start = h.call('/sweep_node/start', Trigger)
     assert start.success, start.message
     assert h.spin(lambda: node.state == 'done', TIMEOUT)
@@ -337,7 +342,7 @@ def test_the_running_parameter_starts_and_stops_a_sweep(rig, tmp_path, nc_refere
     # a bad combination is refused when running is set, with the reason
     assert set_(f_start=4000.0).successful
     r = set_(running=True)
-    assert not r.successful and 'f_start' in r.reason and 'below f_stop' in r.reason
+    assert not r.successful and 'f_start' in r.reason and 'above f_stop' in r.reason
     assert set_(f_start=2000.0).successful
     assert set_(running=True).successful
     assert h.spin(lambda: len(node.rows) >= 2)
@@ -385,18 +390,20 @@ def test_live_mode_needs_whole_ticks(rig, tmp_path):
     assert 'settle_steps = 20500 is not a whole number of the sim' in node.error
 
 
-def test_a_lost_batch_fails_the_point_loudly(rig, tmp_path, nc_reference):
+def test_a_lost_batch_fails_the_point_loudly(rig, tmp_path, nc_reference, monkeypatch):
+    from gear_rig_sim.nodes.sim_client import SimClient
     from gear_rig_sim.nodes.sweep_node import SweepNode
     h = rig()
     node = SweepNode(context=h.context, parameter_overrides=sweep_params(tmp_path))
     seen = [0]
-    real = node._on_batch
+    real = SimClient._on_batch
 
-    def lossy(data):
+    def lossy(self, data):
         seen[0] += 1
         if seen[0] != 23:                 # drop one batch of point 5 (5 ticks a point)
-            real(data)
-    node._on_batch = lossy                # the subscription is made when the sweep starts
+            real(self, data)
+    # the subscription is made when the sweep starts, with the class's callback
+    monkeypatch.setattr(SimClient, '_on_batch', lossy)
     h.add(node)
     assert h.spin(lambda: node.state not in ('idle', 'running'))
     assert node.outcome == 'failed'
@@ -612,10 +619,10 @@ def test_presets_load_as_params_files_and_say_what_they_name(rclpy_context, tmp_
 
 
 def test_rpm_speeds_become_mesh_frequencies_with_the_sims_teeth(tmp_path):
-    from gear_rig_sim.nodes.sweep_node import make_config, PARAMETERS
-    values = {k: v[0] for k, v in PARAMETERS.items()}
+    from gear_rig_sim.sweep.settings import make_config, PARAMETERS
+    values = {p.name: p.default for p in PARAMETERS}
     values.update(output_dir=str(tmp_path), f_start=2400.0, f_stop=3600.0, ratio=1.5,
                   speed_unit='rpm', direction='up')
-    cfg = make_config(values.__getitem__)
+    cfg = make_config(values)
     assert cfg.plan(50) == [('up', 2000.0), ('up', 3000.0)]      # 2400 rpm x 50 teeth / 60
     assert cfg.plan(25) == [('up', 1000.0), ('up', 1500.0)]

@@ -27,9 +27,9 @@ from typing import Any, Sequence
 
 from ..sweep.summary import format_bands, summarize
 from ..model.params import MODEL_PARAMETERS, BY_NAME, ParameterError, parse_assignment
-from ..common.files import atomic_write
+from ..common.files import atomic_write, atomic_write_text
 from ..sweep.grid import DIRECTIONS, sweep_plan
-from ..sweep.results import write_csv
+from ..sweep.results import summary_text, write_csv
 from ..sweep.runner import SweepSpec, run_many, run_sweep
 
 PROG = 'batch_sweep'
@@ -277,12 +277,7 @@ def _write(job: _Job, rows: list[dict], argv: Sequence[str], wall: float) -> dic
     summary['rows'] = len(rows)
     summary['wall_time_s'] = round(wall, 3)
     atomic_write(job.csv_path, lambda p: write_csv(rows, p))
-
-    def dump(p):
-        with open(p, 'w') as fh:
-            json.dump(summary, fh, indent=2)
-            fh.write('\n')
-    atomic_write(job.json_path, dump)
+    atomic_write_text(job.json_path, summary_text(summary))
     return summary
 
 

@@ -1,7 +1,7 @@
 """Names and layouts of the rig's ROS interface, shared by the nodes and their clients.
 
 Only standard message types are used. Everything a client needs to decode is here, and
-``docs/interface.md`` explains it; nothing in this module imports rclpy.
+the README's Topics section explains it; nothing in this module imports rclpy.
 
 Topics published by ``sim_node`` (all stamps are sim time):
 
@@ -40,14 +40,11 @@ DIAGNOSTICS = '/diagnostics'
 
 JOINT_NAMES = ('driver', 'gear1', 'gear2', 'load')
 MESH_NAMES = ('dte', 'mesh_deflection')
-CLUTCH_NAMES = ('clutch_in', 'clutch_out')
 
 SRV_PAUSE = '~/pause'
 SRV_PLAY = '~/play'
 SRV_STEP = '~/step'
 SRV_RESET = '~/reset'
-#: The ~/reset answer: clients read the tick and epoch of the reset from it.
-RESET_MESSAGE = 'reset to static equilibrium at tick {tick} (epoch {epoch})'
 
 # --- dte_batch header, float64 values before the samples ---
 H_SEQUENCE = 0            # tick sequence number, +1 per batch, never reset
@@ -67,3 +64,70 @@ H_SUM_THETA2 = 13         # sum over the tick's steps of theta2 [rad]
 H_EPOCH = 14              # number of re-initialisations (reset, clutch_config change)
 H_MESH_FREQUENCY_END = 15  # mesh frequency at the end of the tick [Hz] (differs while ramping)
 DTE_HEADER_SIZE = 16
+
+# --- sim control replies (the std_srvs/Trigger message of ~/pause, ~/play, ~/step, ~/reset) ---
+# The message is a JSON object, so that a client reads the outcome and its numbers as data:
+# ``status`` is one of REPLY_STATUSES, ``text`` says it for a person, and ``tick`` / ``epoch``
+# give the sim's tick and re-initialisation count after the call.
+REPLY_OK = 'ok'
+REPLY_REFUSED = 'refused'        # not possible now (step while playing, play while faulted, ...)
+REPLY_FAULT = 'fault'            # a numerical fault stopped the rig; ~/reset recovers
+REPLY_STATUSES = (REPLY_OK, REPLY_REFUSED, REPLY_FAULT)
+
+
+def sim_reply(status: str, text: str, **fields) -> str:
+    """The Trigger message of a sim control service."""
+    import json
+    if status not in REPLY_STATUSES:
+        raise ValueError(f'status {status!r} is not one of {REPLY_STATUSES}')
+    return json.dumps({'status': status, 'text': text, **fields})
+
+
+def read_sim_reply(message: str) -> dict:
+    """The fields of a sim control reply; ``status`` is ``None`` if it is not one."""
+    import json
+    try:
+        reply = json.loads(message)
+    except (TypeError, ValueError):
+        return {'status': None, 'text': message}
+    if not isinstance(reply, dict) or reply.get('status') not in REPLY_STATUSES:
+        return {'status': None, 'text': message}
+    return reply
+
+
+# --- sweep_node's result topics (relative to its namespace) ---
+SWEEP_ODTE = 'sweep/odte'
+SWEEP_POINT = 'sweep/point'
+SWEEP_SUMMARY = 'sweep/summary'
+
+# --- sweep/point layout: the numeric columns of the sweep CSV, in CSV order ---
+POINT_FIELDS = ('direction', 'point', 'mesh_frequency_hz', 'shaft_speed_rpm', 'odte_m',
+                'dte_rms_m', 'dte_mean_m', 'dte_min_m', 'dte_max_m',
+                'backside_contact_fraction', 'separation_fraction',
+                'clutch_in_disengaged_fraction', 'clutch_out_disengaged_fraction',
+                'clutch_in_disengage_events', 'clutch_out_disengage_events',
+                'gear1_displacement_rad', 'gear2_displacement_rad')
+P_DIRECTION = 0                     # +1 up, -1 down
+P_POINT = 1                         # index in the sweep (0-based, the CSV's `point`)
+P_MESH_FREQUENCY = 2                # [Hz]
+P_SHAFT_SPEED = 3                   # [rpm]
+P_ODTE = 4                          # eq. (8) [m]
+P_DTE_RMS = 5                       # [m]
+P_DTE_MEAN = 6                      # [m]
+P_DTE_MIN = 7                       # [m]
+P_DTE_MAX = 8                       # [m]
+P_BACKSIDE_FRACTION = 9
+P_SEPARATION_FRACTION = 10
+P_CLUTCH_IN_DISENGAGED_FRACTION = 11
+P_CLUTCH_OUT_DISENGAGED_FRACTION = 12
+P_CLUTCH_IN_EVENTS = 13
+P_CLUTCH_OUT_EVENTS = 14
+P_GEAR1_DISPLACEMENT = 15           # mean theta1 over the window [rad]
+P_GEAR2_DISPLACEMENT = 16           # mean theta2 over the window [rad]
+POINT_SIZE = 17
+
+
+def point_values(row: dict) -> list[float]:
+    """The ``sweep/point`` data of a result row (direction as +1 up / -1 down)."""
+    return [float(row[k]) if k != 'direction' else (1.0 if row[k] == 'up' else -1.0)
+            for k in POINT_FIELDS]

@@ -81,8 +81,11 @@ def declare_table(node, table: Iterable[Param]) -> dict[str, Any]:
     check_overrides(node, {p.name: p for p in table})
     for p in table:
         if p.type is list and not p.default:
-            # rclpy types an empty list as a byte array: declare by type, then set it
-            node.declare_parameter(p.name, Parameter.Type.STRING_ARRAY, descriptor(p))
+            # rclpy types an empty list as a byte array: declare by type (statically), then
+            # set it
+            d = descriptor(p)
+            d.dynamic_typing = False
+            node.declare_parameter(p.name, Parameter.Type.STRING_ARRAY, d)
             try:
                 node.get_parameter(p.name)
             except ParameterUninitializedException:

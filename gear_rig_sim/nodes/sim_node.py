@@ -36,6 +36,7 @@ from ..model.metrics import new_accumulator
 from ..model.gear_pair import validate
 from ..model.params import BY_NAME, PARAMETERS, ParameterError
 from .ros_params import check_set, coerce_types, declare_table
+from .startup import run_node
 from ..model.rig import NumericalFault, Rig
 
 #: In fast mode one timer callback runs ticks for at most this long, so services and parameter
@@ -440,45 +441,42 @@ class SimNode(Node):
     def _set_paused(self, paused: bool) -> SetParametersResult:
         return self.set_parameters([Parameter('paused', Parameter.Type.BOOL, paused)])[0]
 
+    def _reply(self, response, status: str, text: str):
+        response.success = status == I.REPLY_OK
+        response.message = I.sim_reply(status, text, tick=self._tick, epoch=self._epoch)
+        return response
+
     def _srv_pause(self, request, response):
         r = self._set_paused(True)
-        response.success = r.successful
-        response.message = f'paused at tick {self._tick}' if r.successful else r.reason
-        return response
+        if not r.successful:
+            return self._reply(response, I.REPLY_REFUSED, r.reason)
+        return self._reply(response, I.REPLY_OK, f'paused at tick {self._tick}')
 
     def _srv_play(self, request, response):
         if self._fault:
-            response.success = False
-            response.message = f'fault: {self._fault}'
-            return response
+            return self._reply(response, I.REPLY_FAULT, f'fault: {self._fault}')
         r = self._set_paused(False)
-        response.success = r.successful
-        response.message = f'playing from tick {self._tick}' if r.successful else r.reason
-        return response
+        if not r.successful:
+            return self._reply(response, I.REPLY_REFUSED, r.reason)
+        return self._reply(response, I.REPLY_OK, f'playing from tick {self._tick}')
 
     def _srv_step(self, request, response):
         """StepSimulation semantics: only while paused; returns once the ticks are published."""
         if not self._values['paused']:
-            response.success = False
-            response.message = 'step needs the simulation paused (call ~/pause first)'
-            return response
+            return self._reply(response, I.REPLY_REFUSED,
+                               'step needs the simulation paused (call ~/pause first)')
         if self._fault:
-            response.success = False
-            response.message = f'fault: {self._fault}'
-            return response
+            return self._reply(response, I.REPLY_FAULT, f'fault: {self._fault}')
         n = self._values['step_ticks']
         for i in range(n):
             if not self._run_tick():
-                response.success = False
-                response.message = f'fault after {i} of {n} ticks: {self._fault}'
-                return response
+                return self._reply(response, I.REPLY_FAULT,
+                                   f'fault after {i} of {n} ticks: {self._fault}')
         if self._states_tick != self._tick:
             self._publish_states()
             self._publish_clock()
-        response.success = True
-        response.message = (f'stepped {n} ticks to tick {self._tick}, '
-                            f'sim time {self._sim_ns * 1e-9:.6f} s')
-        return response
+        return self._reply(response, I.REPLY_OK, f'stepped {n} ticks to tick {self._tick}, '
+                           f'sim time {self._sim_ns * 1e-9:.6f} s')
 
     def _srv_reset(self, request, response):
         self._apply_pending()
@@ -486,31 +484,12 @@ class SimNode(Node):
         self._publish_states()
         self._publish_clock()
         self._publish_diagnostics()
-        response.success = True
-        response.message = I.RESET_MESSAGE.format(tick=self._tick, epoch=self._epoch)
-        return response
+        return self._reply(response, I.REPLY_OK, f'reset to static equilibrium at tick '
+                           f'{self._tick} (epoch {self._epoch})')
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    try:
-        node = SimNode()
-    except (ParameterError, ParameterException) as err:
-        print(f'sim_node: error: {err}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        # a signal can shut the context down in the middle of a tick's publishing
-        if node.context.ok():
-            raise
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('sim_node', 'sim_node', SimNode, args)
 
 
 if __name__ == '__main__':

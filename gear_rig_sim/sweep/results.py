@@ -8,6 +8,7 @@ to the same double, so a CSV written by ``batch_sweep`` and one written row by r
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 from typing import Any
 
@@ -72,3 +73,8 @@ def read_csv(path) -> list[dict]:
                     row[k] = float(v) if v != '' else float('nan')
             out.append(row)
     return out
+
+
+def summary_text(summary: dict) -> str:
+    """A sweep summary as the JSON text written beside the CSV and published by sweep_node."""
+    return json.dumps(summary, indent=2, default=float) + '\n'
