@@ -1,0 +1,285 @@
+"""The measures behind the verdicts: pure functions of the sweep rows of a case (as read back from
+its CSV), and :func:`analyse_case`, which gathers them into the metrics of one case.
+
+The branch, jump and multi-valued-band primitives are :mod:`gear_rig_sim.sweep.summary`'s, so a
+jump or band here is the one ``batch_sweep`` and ``sweep_node`` report. What is defined here is
+what the verdicts need beyond them: comparing two cases point by point, reversals, jumps merged
+over neighbouring steps, the interval of the primary resonance and its edge jumps.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ..model.gear_pair import GearPair
+from ..sweep.summary import (BAND_TOLERANCE, branch, find_jumps, multivalued_bands, runs_of,
+                             summarize)
+from .linear import mesh_mode_frequency
+
+#: a reversal: a point whose ODTE is this factor above (or below) both neighbours
+REVERSAL_RATIO = 1.1
+
+
+def _key(f: float) -> float:
+    return round(float(f), 6)
+
+
+def _on_common_frequencies(fa, va, fb, vb) -> list[tuple[float, float, float]]:
+    """(f, a, b) for the frequencies of branch a that branch b has too, in increasing frequency."""
+    mb = {_key(f): v for f, v in zip(fb, vb)}
+    return sorted((float(f), float(v), float(mb[_key(f)])) for f, v in zip(fa, va)
+                  if _key(f) in mb)
+
+
+def paired(rows_a, rows_b, direction, key='odte_m'):
+    """(freqs, a, b) of two cases on the frequencies both have, one direction, in increasing
+    frequency.
+
+    The summary pairs the up and down branches of ONE case (:func:`multivalued_bands`); the
+    verdicts compare two cases (CB against NC, a parameter value against its nominal) point by
+    point, which the summary has no function for.
+    """
+    trip = _on_common_frequencies(*branch(rows_a, direction, key), *branch(rows_b, direction, key))
+    if not trip:
+        return np.array([]), np.array([]), np.array([])
+    f, a, b = (np.array(x) for x in zip(*trip))
+    return f, a, b
+
+
+def count_lower(rows_a, rows_b, key='odte_m') -> tuple[int, int]:
+    """Points (both branches) where a's value is below b's at the same frequency and direction."""
+    k = n = 0
+    for d in ('up', 'down'):
+        _, a, b = paired(rows_a, rows_b, d, key)
+        k += int(np.sum(a < b))
+        n += len(a)
+    return k, n
+
+
+def multivalued_intervals(rows, tolerance=BAND_TOLERANCE, gap=1) -> list[dict]:
+    """Contiguous frequency runs where the branches differ (relative > tolerance).
+
+    The runs are the summary's :func:`multivalued_bands`, the same test of "the branches
+    differ". Two things are the study's own: runs separated by at most ``gap`` agreeing grid
+    points are merged (one point where the branches happen to cross does not split a hysteresis
+    loop in two), and each interval gives its edges, points, the hysteresis area
+    sum|ln(up/down)| and the mean ln(up/down) (> 0: the up branch is higher, a hardening loop;
+    < 0: the down branch is higher, softening), which the verdicts read the loop's kind from.
+    """
+    pts = _on_common_frequencies(*branch(rows, 'up'), *branch(rows, 'down'))
+    index = {f: i for i, (f, _, _) in enumerate(pts)}
+    groups: list[list[tuple[int, int]]] = []
+    for lo, hi in multivalued_bands(rows, tolerance):
+        run = (index[lo], index[hi])
+        if groups and run[0] - groups[-1][-1][1] - 1 <= gap:
+            groups[-1].append(run)
+        else:
+            groups.append([run])
+    out = []
+    for runs in groups:
+        sel = [pts[t] for i, j in runs for t in range(i, j + 1)]
+        lr = [math.log(u / d) for _, u, d in sel]
+        out.append({'lo_hz': pts[runs[0][0]][0], 'hi_hz': pts[runs[-1][1]][0],
+                    'points': len(sel), 'area': float(sum(abs(x) for x in lr)),
+                    'mean_ln_up_over_down': float(np.mean(lr)),
+                    'kind': 'hardening' if np.mean(lr) > 0 else 'softening'})
+    return out
+
+
+def reversals(freqs, vals, lo=None, hi=None) -> list[float]:
+    """Frequencies of interior points (in sweep order) that stand REVERSAL_RATIO above or below
+    both neighbours; restricted to [lo, hi] when given (all three points inside).
+
+    A one-point spike up and back is below the summary's jump ratio yet is the chatter the paper
+    calls unsteady; the summary has no such measure."""
+    out = []
+    t = math.log(REVERSAL_RATIO)
+    for i in range(1, len(vals) - 1):
+        a, b, c = vals[i - 1], vals[i], vals[i + 1]
+        if not (a > 0 and b > 0 and c > 0):
+            continue
+        if lo is not None and not all(lo * (1 - 1e-9) <= freqs[k] <= hi * (1 + 1e-9)
+                                      for k in (i - 1, i, i + 1)):
+            continue
+        s1, s2 = math.log(b / a), math.log(c / b)
+        if (s1 >= t and s2 <= -t) or (s1 <= -t and s2 >= t):
+            out.append(float(freqs[i]))
+    return out
+
+
+def merge_jumps(jumps) -> list[dict]:
+    """Jumps of the same kind on consecutive grid steps as one (a transition spread over two
+    points is one jump).
+
+    Applied to :func:`find_jumps`' output, which reports every neighbour pair over the ratio and
+    stays as the summary and the figures' jump marks show it; only the counting of interior
+    (repeated) jumps needs the merged view."""
+    out: list[dict] = []
+    for j in jumps:
+        last = out[-1] if out else None
+        if last and last['kind'] == j['kind'] and math.isclose(last['to_hz'], j['from_hz']):
+            out[-1] = dict(last, to_hz=j['to_hz'], odte_after_m=j['odte_after_m'],
+                           ratio=last['ratio'] * j['ratio'])
+        else:
+            out.append(dict(j))
+    return out
+
+
+def repeated(jumps) -> bool:
+    """Jumps of both kinds: the response went up and came back (or down and back)."""
+    return len({j['kind'] for j in jumps}) == 2
+
+
+def interior_jumps(jumps, lo, hi) -> list[dict]:
+    """Jumps with both ends inside [lo, hi] (a steady hysteresis loop jumps only at its edges)."""
+    return [j for j in jumps if lo * (1 - 1e-9) <= min(j['from_hz'], j['to_hz'])
+            and max(j['from_hz'], j['to_hz']) <= hi * (1 + 1e-9)]
+
+
+def _log_dist(f, lo, hi) -> float:
+    if lo <= f <= hi:
+        return 0.0
+    return min(abs(math.log(f / lo)), abs(math.log(f / hi)))
+
+
+def pick_primary(intervals, fn) -> dict | None:
+    """The overlap band of the primary resonance: of the intervals that end below 1.05 fn (a
+    softening loop lies below the linear mesh-mode frequency fn), the highest; without one, the
+    interval nearest fn in log frequency."""
+    if not intervals:
+        return None
+    below = [iv for iv in intervals if iv['hi_hz'] <= 1.05 * fn]
+    if below:
+        return max(below, key=lambda iv: iv['hi_hz'])
+    return min(intervals, key=lambda iv: (round(_log_dist(fn, iv['lo_hz'], iv['hi_hz']), 9),
+                                          -iv['area']))
+
+
+def edge_jump(jumps, f_edge, ratio, kind=None) -> dict | None:
+    best = None
+    for j in jumps:
+        d = abs(math.log(j['from_hz'] / f_edge))
+        if d <= 1.5 * math.log(ratio) and (kind is None or j['kind'] == kind):
+            if best is None or d < best[0]:
+                best = (d, j)
+    return best[1] if best else None
+
+
+def analyse_case(rows: list[dict], values: dict, settings: dict) -> dict:
+    """Every number the verdicts use, from one case's rows (as read back from its CSV)."""
+    model = GearPair.from_values(values)
+    fn = mesh_mode_frequency(model.values)
+    y0 = model.static_equilibrium()
+    ok = [r for r in rows if r.get('status', 'ok') == 'ok']
+    m: dict[str, Any] = {'points': len(rows), 'ok_points': len(ok), 'fn_hz': fn,
+                         'faults': [r['status'] for r in rows if r.get('status', 'ok') != 'ok']}
+    m['summary'] = summarize(rows)
+    ratio = settings['ratio']
+    intervals = multivalued_intervals(rows)
+    primary = pick_primary(intervals, fn)
+    m['intervals'] = intervals
+    m['primary_band_hz'] = [primary['lo_hz'], primary['hi_hz']] if primary else None
+    m['primary_kind'] = primary['kind'] if primary else None
+    br = {}
+    unsteady = band_unsteady = False
+    for d in ('up', 'down'):
+        f, v = branch(rows, d)
+        jumps = find_jumps(f, v)
+        b: dict[str, Any] = {'n': int(len(f)), 'jumps': jumps}
+        if len(f):
+            i = int(np.argmax(v))
+            b['peak_hz'], b['peak_odte_m'] = float(f[i]), float(v[i])
+            b['log_mean_odte_m'] = float(np.exp(np.mean(np.log(v[v > 0])))) if np.any(v > 0) \
+                else 0.0
+            # point-to-point roughness: RMS of the second difference of ln ODTE
+            lv = np.log(np.clip(v, 1e-30, None))
+            b['roughness'] = float(np.sqrt(np.mean(np.diff(lv, 2) ** 2))) if len(v) > 2 else 0.0
+        b['reversals_hz'] = reversals(f, v)
+        merged = merge_jumps(jumps)
+        per_iv = [interior_jumps(merged, iv['lo_hz'], iv['hi_hz']) for iv in intervals]
+        b['interior_jumps'] = [j for js in per_iv for j in js]
+        if primary:
+            lo, hi = primary['lo_hz'], primary['hi_hz']
+            b['band_interior_jumps'] = interior_jumps(merged, lo, hi)
+            b['band_reversals_hz'] = reversals(f, v, lo, hi)
+        else:
+            b['band_interior_jumps'], b['band_reversals_hz'] = [], []
+        b['unsteady'] = any(repeated(js) for js in per_iv) or len(b['reversals_hz']) >= 2
+        b['band_unsteady'] = repeated(b['band_interior_jumps']) or \
+            len(b['band_reversals_hz']) >= 2
+        unsteady |= b['unsteady']
+        band_unsteady |= b['band_unsteady']
+        # contact loss and back-side contact along this branch, in increasing frequency
+        order = np.argsort(f)
+        _, sep = branch(rows, d, 'separation_fraction')
+        _, bs = branch(rows, d, 'backside_contact_fraction')
+        b['separation_runs_hz'] = runs_of(f[order], sep[order] > 0)
+        b['backside_runs_hz'] = runs_of(f[order], bs[order] > 0)
+        br[d] = b
+    m['branches'] = br
+    m['unsteady'] = unsteady
+    m['band_unsteady'] = band_unsteady
+    if primary and 'up' in br and 'down' in br:
+        m['primary_up_edge_jump'] = edge_jump(br['up']['jumps'], primary['hi_hz'], ratio)
+        m['primary_down_edge_jump'] = edge_jump(br['down']['jumps'], primary['lo_hz'], ratio)
+    m['peak_odte_m'] = max((b.get('peak_odte_m', 0.0) for b in br.values()), default=0.0)
+
+    def col(k):
+        return np.array([r[k] for r in ok], dtype=float)
+
+    n = len(ok)
+    if n:
+        bs = col('backside_contact_fraction')
+        m['backside_max_fraction'] = float(bs.max())
+        m['backside_points'] = int(np.sum(bs > 0))
+        for side in ('in', 'out'):
+            fr = col(f'clutch_{side}_disengaged_fraction')
+            m[f'clutch_{side}_max_disengaged_fraction'] = float(fr.max())
+            m[f'clutch_{side}_disengaged_points'] = int(np.sum(fr > 0))
+            m[f'clutch_{side}_disengage_events'] = int(col(f'clutch_{side}_disengage_events').sum())
+        for g, idx in (('gear1', 0), ('gear2', 1)):
+            rel = col(f'{g}_displacement_rad') - y0[idx]
+            a = np.abs(rel)
+            m[f'{g}_static_rad'] = float(y0[idx])
+            m[f'{g}_first_rad'] = float(rel[0])
+            m[f'{g}_final_rad'] = float(rel[-1])
+            m[f'{g}_maxabs_rad'] = float(a.max())
+            m[f'{g}_maxabs_at_hz'] = float(ok[int(np.argmax(a))]['mesh_frequency_hz'])
+            m[f'{g}_median_abs_rad'] = float(np.median(a))
+            m[f'{g}_growth_fraction'] = float(np.mean(np.diff(a) > 0)) if n > 1 else 0.0
+            m[f'{g}_absolute_mean_rad'] = float(np.mean(col(f'{g}_displacement_rad')))
+    return m
+
+
+def grows(m, g='gear1') -> bool:
+    """'Increases with time': |displacement| rises at >= 60 % of the steps between points and
+    ends at least twice where it started."""
+    return (m.get(f'{g}_growth_fraction', 0) >= 0.6
+            and abs(m.get(f'{g}_final_rad', 0)) >= 2 * abs(m.get(f'{g}_first_rad', 0)))
+
+
+def _abs_log_ratios(rows_a, rows_b) -> list[float]:
+    """|ln(ODTE_a / ODTE_b)| at every common point of both branches where both are positive."""
+    vals = []
+    for d in ('up', 'down'):
+        _, a, b = paired(rows_a, rows_b, d)
+        good = (a > 0) & (b > 0)
+        vals += list(np.abs(np.log(a[good] / b[good])))
+    return vals
+
+
+def median_log_change(rows_a, rows_b) -> float:
+    """Median over both branches' points of |ln(ODTE_a / ODTE_b)|."""
+    vals = _abs_log_ratios(rows_a, rows_b)
+    return float(np.median(vals)) if vals else float('nan')
+
+
+def max_log_change(rows_a, rows_b) -> float:
+    """Largest |ln(ODTE_a / ODTE_b)| over both branches' common points."""
+    return float(max([0.0] + _abs_log_ratios(rows_a, rows_b)))
+
+
+def steps_between(f1, f2, ratio) -> int:
+    return int(round(abs(math.log(f1 / f2)) / math.log(ratio)))
