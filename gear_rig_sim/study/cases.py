@@ -28,11 +28,13 @@ B_NOM_UM = 200.0
 
 
 def fmt_num(x: float) -> str:
+    """A case value as it appears in case names and labels: 2.0 -> '2', 0.5 -> '0.5'."""
     return str(int(x)) if float(x).is_integer() else f'{x:g}'
 
 
 @dataclass
 class Case:
+    """One sweep of the study: its name (the CSV's stem), model overrides, family and a note."""
     name: str
     values: dict
     group: str

@@ -1,0 +1,134 @@
+"""The study: which cases to run, running them (in parallel, one CSV each), and the
+:class:`Study` that reads the CSVs back, measures every case and evaluates the claims.
+
+The analysis always reads the CSVs back rather than the rows in memory, so every number the page
+quotes comes from the files written (and ``--report-only`` gives the same page).
+"""
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Callable
+
+from ..common.files import atomic_write
+from ..model.params import ParameterError, model_defaults
+from ..sweep.grid import sweep_plan
+from ..sweep.results import read_csv, write_csv
+from ..sweep.runner import SweepSpec, run_many
+from .cases import READINGS, Case, build_cases
+from .claims import CLAIMS
+from .claims_base import NA, Ctx
+from .figures import FIGURES, figure_key
+from .measures import analyse_case
+
+
+def select_cases(only: list[str]) -> tuple[list[Case], list[str]]:
+    """The cases the figures named in ``only`` need (all cases when empty), in run order, and the
+    figure keys in the order given."""
+    cases = build_cases()
+    if not only:
+        return cases, list(FIGURES)
+    figs = []
+    for item in only:
+        for part in filter(None, (p.strip() for p in item.split(','))):
+            k = figure_key(part)
+            if k not in figs:
+                figs.append(k)
+    need = {n for f in figs for n in FIGURES[f][1]}
+    return [c for c in cases if c.name in need], figs
+
+
+def run_cases(cases: list[Case], settings: dict, out: Path, jobs: int | None,
+              log: Callable[[str], None]) -> tuple[dict, dict]:
+    """Sweep every case up and down on ``jobs`` processes and write ``out/<case>.csv``.
+
+    A case the parameter check refuses (a clutch stiffness beyond the dt limit) is a result, not
+    an error: it is recorded as refused with the reason. Returns (status by case, timing).
+    """
+    status: dict[str, dict] = {}
+    specs, runnable = [], []
+    for c in cases:
+        spec = SweepSpec(values=dict(c.values), label=c.name, **settings)
+        try:
+            spec.check()
+        except ParameterError as exc:
+            status[c.name] = {'status': 'refused', 'reason': f'{exc.name}: {exc.reason}'}
+            continue
+        specs.append(spec)
+        runnable.append(c)
+    n_proc = min(jobs or os.cpu_count() or 1, max(len(specs), 1))
+    load = os.getloadavg()[0]
+    n_pts = len(sweep_plan(settings['f_start'], settings['f_stop'], settings['ratio'], 'updown'))
+    log(f'{len(specs)} up/down sweeps of {n_pts} points on {n_proc} processes'
+        f'{f" ({len(cases) - len(specs)} refused)" if len(specs) < len(cases) else ""}')
+    t0 = time.monotonic()
+    results = run_many(specs, jobs=n_proc) if specs else []
+    sweeps_wall = time.monotonic() - t0
+    for c, rows in zip(runnable, results):
+        path = out / f'{c.name}.csv'
+        atomic_write(path, lambda p, rows=rows: write_csv(rows, p))
+        faults = [r['status'] for r in rows if r.get('status', 'ok') != 'ok']
+        status[c.name] = {'status': 'fault' if faults else 'ok', 'csv': path.name,
+                          'reason': faults[0] if faults else ''}
+    timing = {'sweeps_wall_s': sweeps_wall, 'cases_run': len(specs), 'jobs': n_proc,
+              'cpu_count': os.cpu_count(), 'loadavg_before': load}
+    return status, timing
+
+
+class Study:
+    """The cases' rows (read back from their CSVs) and metrics."""
+
+    def __init__(self, cases: list[Case], settings: dict, out: Path):
+        self.cases = {c.name: c for c in cases}
+        self.settings = settings
+        self.out = out
+        self.results: dict[str, dict] = {}
+
+    def values(self, name: str) -> dict:
+        """The full model values of a case: Table 1 with the case's overrides."""
+        v = model_defaults()
+        v.update(self.cases[name].values)
+        return v
+
+    def load(self, status: dict) -> None:
+        """Read back the CSV of every case that ran and measure it; the others keep their status."""
+        for name, case in self.cases.items():
+            st = status.get(name, {'status': 'not run'})
+            entry = {'status': st['status'], 'reason': st.get('reason', ''), 'rows': [],
+                     'metrics': None, 'csv': st.get('csv')}
+            if st['status'] in ('ok', 'fault'):
+                rows = read_csv(self.out / st['csv'])
+                entry['rows'] = rows
+                entry['metrics'] = analyse_case(rows, self.values(name), self.settings)
+            self.results[name] = entry
+
+    def evaluate(self) -> list[dict]:
+        """Every claim under the default reading and, where a reading substitutes one of the
+        claim's cases and all its cases are available under it, under that reading too."""
+        out = []
+        for cl in CLAIMS:
+            ctx = Ctx(self)
+            rec = {'id': cl.cid, 'where': cl.where, 'claim': cl.text, 'short': cl.short,
+                   'core': list(cl.core), 'alternatives': []}
+            if not all(ctx.has(n) for n in cl.core):
+                missing = [n for n in cl.core if not ctx.has(n)]
+                rec.update(verdict='not run', evidence=f'needs {", ".join(missing)}', numbers={})
+                out.append(rec)
+                continue
+            v, ev, nums = cl.fn(ctx)
+            rec.update(verdict=v, evidence=ev, numbers=nums)
+            if v != NA:
+                for rd in READINGS:
+                    avail = set(rd.subs) | {n for n in self.cases
+                                            if rd.unaffected(self.cases[n].values)}
+                    if not any(n in rd.subs for n in cl.core) or not set(cl.core) <= avail:
+                        continue
+                    actx = Ctx(self, rd.subs, avail)
+                    if not all(actx.has(n) for n in cl.core):
+                        continue
+                    av, aev, anums = cl.fn(actx)
+                    rec['alternatives'].append({'reading': rd.key, 'title': rd.title,
+                                                'verdict': av, 'evidence': aev, 'numbers': anums})
+            out.append(rec)
+        return out
