@@ -29,7 +29,7 @@ setup(
             'recorder_node = gear_rig_sim.nodes.recorder_node:main',
             'batch_sweep = gear_rig_sim.cli.batch_sweep:main',
             'replay = gear_rig_sim.cli.replay:main',
-            'paper_study = gear_rig_sim.study.paper_study:main',
+            'paper_study = gear_rig_sim.cli.paper_study:main',
             'demo = gear_rig_sim.cli.demo:main',
             'recover = gear_rig_sim.nodes.recorder_node:recover_main',
         ],
