@@ -1,0 +1,2 @@
+"""Response analysis of a sweep point: order spectra, Poincare sections, classification, Lyapunov
+exponents, their side file and figures. Pure numpy/scipy/matplotlib over the model; no ROS."""
