@@ -119,14 +119,17 @@ def test_forcing_period_and_exact_strobe():
     assert forcing_period(exc10, 2000.0) == pytest.approx(5 / 2000)     # 50 / gcd(50, 10)
     n = steps_per_period(1 / 1500.0, DT)
     assert n == 67 and (1 / 1500.0) / n <= DT
-    # after every period the copy's mesh phase is back where it started (mod 1 cycle)
+    # the copy is aligned to forcing phase 0 and stays there after every period (mod 1 cycle)
     model = GearPair.from_values({})
     rig = Rig(model, 1500.0)
     rig.run(1234)
     y0, c0 = rig.y.copy(), rig.clock.copy()
     s = poincare_section(model, rig.y, rig.clock, 10)
     assert np.array_equal(rig.y, y0) and np.array_equal(rig.clock, c0)      # not mutated
-    ph = (s.clock_end[K.C_PHASE] - c0[K.C_PHASE]) % 1.0
+    ph = s.clock_end[K.C_PHASE] % 1.0
+    assert min(ph, 1 - ph) < 1e-11
+    unaligned = poincare_section(model, rig.y, rig.clock, 10, align=False)
+    ph = (unaligned.clock_end[K.C_PHASE] - c0[K.C_PHASE]) % 1.0
     assert min(ph, 1 - ph) < 1e-11
 
 

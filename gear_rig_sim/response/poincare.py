@@ -10,6 +10,11 @@ the state and clock with the same compiled kernel and a step ``h = T / N``,
 The kernel integrates the mesh phase, so after N steps the phase has advanced by exactly
 ``fm T`` cycles up to rounding (~1e-13 cycle); every section point is at the same forcing phase.
 
+**Phase.** The section starts at the next forcing phase 0 after the given state (mesh phase a
+whole multiple of the forcing period's cycles), reached on the copy with one short run of
+``ceil(t / dt)`` equal steps, so every point and both sweep directions strobe at the same phase of
+the stiffness and the excitation (a bifurcation diagram needs that).
+
 **Coordinates.** Without a prescribed driver the free rigid-body rotation drifts, and raw
 angles never repeat. The section is taken on the coordinates the dynamics depend on (see
 :func:`reduced_state`), all as lengths along the line of action: DTE and its rate; with an input
@@ -42,13 +47,18 @@ from ..model.gear_pair import GearPair
 CLASSES = ('period-1', 'period-n', 'quasi-periodic', 'chaotic', 'undetermined')
 
 
-def forcing_period(model: GearPair, mesh_frequency: float) -> float:
-    """T = Z / (gcd(Z, p) fm) with an excitation, 1 / fm without (s)."""
+def forcing_cycles(model: GearPair) -> int:
+    """Mesh cycles in one forcing period: Z / gcd(Z, p) with an excitation, 1 without."""
     p = model.p
     if p[K.P_THETA_I] == 0.0 and p[K.P_THETA_O] == 0.0:
-        return 1.0 / mesh_frequency
+        return 1
     teeth, order = int(p[K.P_TEETH]), int(p[K.P_ORDER])
-    return teeth / (math.gcd(teeth, order) * mesh_frequency)
+    return teeth // math.gcd(teeth, order)
+
+
+def forcing_period(model: GearPair, mesh_frequency: float) -> float:
+    """T = Z / (gcd(Z, p) fm) with an excitation, 1 / fm without (s)."""
+    return forcing_cycles(model) / mesh_frequency
 
 
 def steps_per_period(period: float, dt: float, minimum: int = 1) -> int:
@@ -145,12 +155,36 @@ class Section:
         return np.where(self.velocity_mask, v, a)
 
 
+def align_to_forcing_phase(model: GearPair, y: np.ndarray, clock: np.ndarray,
+                           min_steps: int = 1) -> bool:
+    """Advance ``y``, ``clock`` (in place: pass copies) to the next forcing phase 0.
+
+    Forcing phase 0 is a mesh phase that is a whole multiple of the forcing period's mesh
+    cycles, so sections of different points (and of the up and down sweeps) strobe at the same
+    phase of k(t) and of the excitation. The step is the remaining time over ``ceil(time/dt)``.
+    Returns False on a kernel fault.
+    """
+    fm = float(clock[K.C_FM])
+    cycles = forcing_cycles(model)
+    rem = (cycles - clock[K.C_PHASE] % cycles) % cycles
+    if rem * (1 - 1e-12) <= 1e-12 * cycles:
+        return True
+    t = rem / fm
+    m = steps_per_period(t, model.dt, min_steps)
+    p = model.p.copy()
+    p[K.P_DT] = t / m
+    acc = np.zeros(K.A_SIZE)
+    status, _ = K.advance(y, clock, p, m, np.empty(0), acc)
+    return status == K.STATUS_OK
+
+
 def poincare_section(model: GearPair, y: np.ndarray, clock: np.ndarray, periods: int,
-                     min_steps_per_period: int = 1) -> Section:
+                     min_steps_per_period: int = 1, align: bool = True) -> Section:
     """Run ``periods`` forcing periods on copies of ``y`` and ``clock`` (never mutated).
 
-    The copy's speed target is pinned to its current fm, so a ramp in progress does not carry
-    into the section.
+    With ``align`` the copy first runs to the next forcing phase 0 (less than one period), so
+    the section's phase is the same at every point. The copy's speed target is pinned to its
+    current fm, so a ramp in progress does not carry into the section.
     """
     fm = float(clock[K.C_FM])
     period = forcing_period(model, fm)
@@ -162,6 +196,8 @@ def poincare_section(model: GearPair, y: np.ndarray, clock: np.ndarray, periods:
     cc[K.C_FM_TARGET] = cc[K.C_FM]
     points = np.full((periods + 1, reduced_size(model)), np.nan)
     dte = np.empty(periods * n)
+    if align and not align_to_forcing_phase(model, yc, cc, min_steps_per_period):
+        return Section(points, period, n, dte, 0, is_velocity(model), yc, cc)
     done = _strobe(yc, cc, p, n, periods, points, dte)
     return Section(points, period, n, dte, int(done), is_velocity(model), yc, cc)
 
