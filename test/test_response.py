@@ -48,7 +48,7 @@ def synthetic(fm, teeth=50, n=N_WINDOW):
 def test_spectrum_recovers_known_amplitudes_off_the_raw_bins(fm, window):
     # 0.1 s gives 10 Hz bins: none of these lines (except at 1000 Hz) is on a raw FFT bin
     x, parts = synthetic(fm)
-    s = order_spectrum(x, DT, fm, 50, window)
+    s = order_spectrum(x, DT, fm, 50, window, degree=7)
     assert s.span_s <= N_WINDOW * DT
     assert s.span_s * fm / 50 == pytest.approx(s.base_periods)      # whole revolutions
     for o, a in parts.items():
@@ -61,6 +61,14 @@ def test_spectrum_recovers_known_amplitudes_off_the_raw_bins(fm, window):
         mask = np.ones(len(s.amplitude), bool)
         mask[[0] + [s.bin_of(o) for o in parts]] = False
         assert s.amplitude[mask].max() < 1e-12
+
+
+def test_default_degree_5_error_bound():
+    # the default (cheaper) spline: within 1e-4 up to 3x mesh order at 5000 Hz
+    x, parts = synthetic(4999.9)
+    s = order_spectrum(x, DT, 4999.9, 50)
+    for o, a in parts.items():
+        assert s.amplitude_at(o) == pytest.approx(a, rel=1e-4)
 
 
 def test_raw_window_would_leak():

@@ -59,6 +59,7 @@ class AnalysisSettings:
     min_steps_per_period: int = 1
     max_section_steps: int = 110_000            # one default sweep point's worth of steps
     window: str = 'rectangular'
+    spline_degree: int = 5                      # resampling spline (spectra.py: 5 or 7)
     spectrum_max_order: float = 4.0             # mesh orders kept in the side file
     lyapunov: bool = True                       # only computed where the section is not periodic
     lyapunov_periods: int = 200
@@ -89,7 +90,7 @@ def analyse_point(model: GearPair, y: np.ndarray, clock: np.ndarray, dte_window:
     # --- order spectrum of the averaging window ---
     try:
         spec: OrderSpectrum | None = order_spectrum(dte_window, model.dt, fm, teeth,
-                                                    settings.window)
+                                                    settings.window, settings.spline_degree)
     except ValueError:                      # window shorter than two mesh periods
         spec = None
     if spec is not None:

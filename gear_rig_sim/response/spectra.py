@@ -9,10 +9,11 @@ whole number of periods of the response, so a plain FFT of it leaks. The treatme
    is then an exact multiple of the bin spacing ``1 / (L * base)``. For the default Z = 50 the
    base period is one shaft revolution, 50 / fm.
 2. **Resample exactly.** ``L * base`` is rarely a whole number of steps, so the samples are
-   interpolated by a degree-7 interpolating spline onto ``M = ceil(L * base / dt)`` uniform points
-   spanning exactly ``[0, L * base)``. The spline's error on a sinusoid sampled at dt = 1e-5 s is
-   2e-6 (relative) at 15 kHz (3x mesh order at 5000 Hz) and 4e-11 at 5 kHz; at ratio
-   f * dt = 0.2 it reaches 3.5e-5. When the span is a whole number of steps no interpolation is done.
+   interpolated by an interpolating spline (degree 5 by default, 7 on request) onto
+   ``M = ceil(L * base / dt)`` uniform points spanning exactly ``[0, L * base)``. Measured
+   error on a sinusoid sampled at dt = 1e-5 s (relative): degree 5: 6.5e-8 at 5 kHz, 7e-5 at
+   15 kHz (3x mesh order at 5000 Hz), 5e-4 at 20 kHz; degree 7: 2e-10, 2e-6, 3.5e-5 (and about
+   1 ms more per window). When the span is a whole number of steps no interpolation is done.
 3. **Rectangular window.** On whole periods the rectangular window is exact for any response that
    is periodic with the forcing (period-1, period-n with n dividing ``L * base * fm`` mesh
    periods): every component sits on a bin and none leaks. A response that is not periodic over
@@ -36,7 +37,7 @@ from scipy.signal import get_window
 #: The mesh orders reported as CSV columns (fractions of fm).
 MESH_ORDERS = (0.5, 1.0, 2.0, 3.0)
 WINDOWS = ('rectangular', 'hann', 'flattop')
-SPLINE_DEGREE = 7
+SPLINE_DEGREE = 5
 
 
 @dataclass(frozen=True)
@@ -121,20 +122,21 @@ def whole_period_span(n_samples: int, dt: float, mesh_frequency: float, gear1_te
                      f'{mesh_frequency:g} Hz: no order can be resolved')
 
 
-def resample_span(x: np.ndarray, dt: float, span: float) -> np.ndarray:
+def resample_span(x: np.ndarray, dt: float, span: float, degree: int = SPLINE_DEGREE
+                  ) -> np.ndarray:
     """``x`` (samples at i*dt) on ``M = ceil(span/dt)`` uniform points over ``[0, span)``."""
     m = int(math.ceil(span / dt * (1 - 1e-12)))
     if abs(m * dt - span) <= 1e-9 * dt:
         return np.asarray(x[:m], dtype=float)              # already whole steps: no interpolation
     # only the samples the new grid needs (plus a margin for the spline's end conditions)
-    stop = min(len(x), m + SPLINE_DEGREE + 2)
+    stop = min(len(x), m + degree + 2)
     t = np.arange(stop) * dt
-    spline = make_interp_spline(t, np.asarray(x[:stop], dtype=float), k=SPLINE_DEGREE)
+    spline = make_interp_spline(t, np.asarray(x[:stop], dtype=float), k=degree)
     return spline(np.arange(m) * (span / m))
 
 
 def order_spectrum(dte: np.ndarray, dt: float, mesh_frequency: float, gear1_teeth: int,
-                   window: str = 'rectangular') -> OrderSpectrum:
+                   window: str = 'rectangular', degree: int = SPLINE_DEGREE) -> OrderSpectrum:
     """The single-sided amplitude spectrum of the window's DTE samples on whole base periods.
 
     ``dte[i]`` is taken at time ``i * dt`` (a constant time shift changes only phases).
@@ -143,7 +145,7 @@ def order_spectrum(dte: np.ndarray, dt: float, mesh_frequency: float, gear1_teet
         raise ValueError(f'window {window!r} is not one of {", ".join(WINDOWS)}')
     x = np.asarray(dte, dtype=float)
     span, n_base = whole_period_span(len(x), dt, mesh_frequency, gear1_teeth)
-    u = resample_span(x, dt, span)
+    u = resample_span(x, dt, span, degree)
     m = len(u)
     mean = float(u.mean())
     u = u - mean            # the static DTE is ~100x the vibration; keep it out of the taper
