@@ -142,6 +142,8 @@ class _Tracer:
 
     # --- parameter transform ---
     def lam(self, mu: float) -> float:
+        if mu == 0.0 or mu == 1.0:               # the bounds exactly, not through exp(log)
+            return float(self.s.start if mu == 0.0 else self.s.stop)
         g = self._g0 + mu * (self._g1 - self._g0)
         return math.exp(g) if self.s.use_log else g
 
@@ -189,7 +191,10 @@ class _Tracer:
         w = w_from + ds * t_from if w_guess is None else w_guess.copy()
         res = math.inf
         for it in range(self.s.newton_max_iter + 1):
-            z, lam, lin, g, jac = self._evaluate(w)
+            try:
+                z, lam, lin, g, jac = self._evaluate(w)
+            except ParameterError as exc:      # the iterate left the parameter's range
+                raise NoConvergence(f'corrector left the range of {exc.name}: {exc.reason}')
             res = float(np.max(np.abs(g)))
             if res < self.s.newton_tol:
                 return self.point(z, lam, lin, jac, t_from if t_prev is None else t_prev, it)
@@ -463,6 +468,17 @@ def _mark_grazing_before_folds(special: list[dict], column: str) -> None:
             nxt is not None and abs(nxt[column] - g[column]) <= SHORTLY_BEFORE * abs(nxt[column]))
 
 
+def prepare(values: Mapping[str, Any], settings: ContinuationSettings) -> GearPair:
+    """Check settings and values (at both bounds) without running; ParameterError if bad."""
+    settings.check()
+    model = GearPair.from_values({**dict(values), **(
+        {settings.parameter: float(settings.start)} if settings.parameter != 'mesh_frequency'
+        else {})})
+    for bound in (settings.start, settings.stop):            # both ends must validate
+        GearPair.from_values({**model.values, settings.parameter: float(bound)})
+    return model
+
+
 def continue_branch(values: Mapping[str, Any], settings: ContinuationSettings,
                     initial_state: np.ndarray | None = None) -> ContinuationResult:
     """Trace the branch of periodic orbits from ``settings.start`` towards ``settings.stop``.
@@ -474,12 +490,7 @@ def continue_branch(values: Mapping[str, Any], settings: ContinuationSettings,
     A Newton that fails ends the branch with ``stop_reason`` saying so; a numerical fault of
     the kernel does too and sets ``fault``.
     """
-    settings.check()
-    model = GearPair.from_values({**dict(values), **(
-        {settings.parameter: float(settings.start)} if settings.parameter != 'mesh_frequency'
-        else {})})
-    for bound in (settings.start, settings.stop):            # both ends must validate
-        GearPair.from_values({**model.values, settings.parameter: float(bound)})
+    model = prepare(values, settings)
     vals = dict(model.values)
     run = _Run(vals, settings)
     tracer = _Tracer(run.flow, settings)
