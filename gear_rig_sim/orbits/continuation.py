@@ -394,6 +394,22 @@ class _Run:
             if _changes(a, b, key):
                 found.append(self._record('grazing', tracer.locate(a, b, ds, key), branch, index,
                                           edge=edge, extreme=extreme))
+        # a vertical stretch of branch (the linear Mathieu-Hill tongue boundary, where the
+        # doubled orbit's amplitude is free while the teeth stay in contact) turns in λ at
+        # rounding level again and again: one turning point there, not many
+        last = {}
+        for rec in reversed(self.special):
+            if rec['branch'] == branch:
+                last.setdefault(rec['kind'], rec)
+        keep = []
+        for rec in found:
+            prev = last.get(rec['kind'])
+            if prev is not None and rec['kind'] in ('fold', 'turning_point') and abs(
+                    prev[self.column] - rec[self.column]) <= 10 * self.s.locate_tol * abs(
+                    rec[self.column]):
+                continue
+            keep.append(rec)
+        found = keep
         # order within the interval by the position along the branch
         for rec in found:
             rec['_position'] = index + float(np.clip(
