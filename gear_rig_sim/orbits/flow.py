@@ -64,7 +64,7 @@ class Chart:
     decoupled from the dynamic coordinates in both directions.
     """
 
-    def __init__(self, p: np.ndarray, config: str):
+    def __init__(self, p: np.ndarray, config: str, fd_factor: float = 1.0):
         r1, r2 = p[K.P_R1], p[K.P_R2]
         j1, j2, jo = p[K.P_J1], p[K.P_J2], p[K.P_JO]
         self.config = config
@@ -98,8 +98,11 @@ class Chart:
         self.c = np.array(rows, dtype=float)
         self.c_inv = np.linalg.inv(self.c)
         # FD steps: a length or angle per position, the same scaled by rate/length per rate
-        self.fd_scale = np.array(scale + [s * FD_RATE_M_S / FD_LENGTH_M for s in scale])
-        self.free_fd_scale = FD_LENGTH_M / r1
+        # fd_factor > 1 for a force that jumps (see docs/orbits.md, "Saltation"): the
+        # fixed-step map is then a fine staircase, and the difference must span many treads
+        self.fd_scale = fd_factor * np.array(scale + [s * FD_RATE_M_S / FD_LENGTH_M
+                                                      for s in scale])
+        self.free_fd_scale = fd_factor * FD_LENGTH_M / r1
 
     @property
     def dim(self) -> int:
@@ -179,7 +182,7 @@ class FlowMap:
     """
 
     def __init__(self, values: Mapping[str, Any], parameter: str, steps_per_period: int,
-                 period_multiple: int = 1, phase: float = 0.0):
+                 period_multiple: int = 1, phase: float = 0.0, fd_factor: float = 1.0):
         self.values = dict(values)
         self.parameter = parameter
         self.steps_per_period = int(steps_per_period)
@@ -187,12 +190,14 @@ class FlowMap:
         self.phase = float(phase)
         self.mesh_cycles = forcing_mesh_cycles(self.values)
         self._p_base = pack(self.values)
-        self.chart = Chart(self._p_base, self.values['clutch_config'])
+        self.chart = Chart(self._p_base, self.values['clutch_config'], fd_factor)
+        self.fd_factor = float(fd_factor)
         self._cache_lam: float | None = None
         self._cache_p: np.ndarray | None = None
 
     def with_period_multiple(self, n: int) -> 'FlowMap':
-        return FlowMap(self.values, self.parameter, self.steps_per_period, n, self.phase)
+        return FlowMap(self.values, self.parameter, self.steps_per_period, n, self.phase,
+                       self.fd_factor)
 
     @property
     def steps(self) -> int:

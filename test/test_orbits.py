@@ -1,0 +1,314 @@
+"""Periodic orbits, Floquet multipliers and continuation (gear_rig_sim.orbits), each checked
+against physics or an independent method: linear modes, the sweeps, a long integration, scipy."""
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from gear_rig_sim.cli.continuation import main as cli_main
+from gear_rig_sim.model import kernel as K
+from gear_rig_sim.model.analysis import branch, find_jumps
+from gear_rig_sim.model.gear_pair import GearPair, linear_system, mesh_damping
+from gear_rig_sim.model.sweep import Rig, SweepSpec, read_csv, run_sweep, write_csv
+from gear_rig_sim.orbits import ContinuationSettings, branch_series, continue_branch
+from gear_rig_sim.orbits.flow import FlowMap, forcing_period
+from gear_rig_sim.orbits.floquet import eigenvector
+from gear_rig_sim.orbits.shooting import find_orbit, odte_at
+
+
+def _flow(values, steps=128, parameter='mesh_frequency', phase=0.0, n=1):
+    model = GearPair.from_values(values)
+    from gear_rig_sim.orbits.flow import forcing_mesh_cycles
+    return model, FlowMap(model.values, parameter, steps * forcing_mesh_cycles(model.values), n,
+                          phase)
+
+
+@pytest.fixture(scope='module')
+def nc_branch():
+    """NC without excitation at the defaults, 1000-5000 Hz (the benchmark's branch)."""
+    return continue_branch({}, ContinuationSettings(start=1000.0, stop=5000.0))
+
+
+# --- linear check ---
+
+@pytest.mark.parametrize('config,fm', [('NC', 2000.0), ('CB', 2500.0)])
+def test_linear_multipliers_are_exp_lambda_t(config, fm):
+    """Constant stiffness, teeth in contact: multipliers = exp(λT) of linear_system's modes.
+
+    128 steps per mesh period (T/N = 3.9e-6 s at 2000 Hz, 3.1e-6 s at 2500 Hz): DP5's error
+    on the multipliers is then ~1e-9, well inside 1e-6.
+    """
+    v = {'mesh_stiffness_harmonics': 0, 'clutch_config': config, 'mesh_frequency': fm}
+    model, flow = _flow(v, 128)
+    orbit = find_orbit(flow, flow.chart.reduce(model.static_equilibrium()), fm)
+    assert orbit.stats.separation_fraction == 0.0 and orbit.stats.dte_min_m > model.half_backlash
+    m, k, c = linear_system(model.values)
+    n = len(m)
+    a = np.block([[np.zeros((n, n)), np.eye(n)],
+                  [-np.linalg.solve(m, k), -np.linalg.solve(m, c)]])
+    lam = np.linalg.eigvals(a)
+    lam = lam[np.abs(lam) > 1e-6 * np.abs(lam).max()]          # the free rotation's zeros
+    expected = np.exp(lam / fm)
+    assert len(expected) == len(orbit.multipliers) == flow.chart.dim
+    for mu in orbit.multipliers:
+        err = np.min(np.abs(expected - mu)) / abs(mu)
+        assert err < 1e-6, (mu, expected)
+    if config == 'NC':
+        assert orbit.free_rotation_multiplier == pytest.approx(1.0, abs=1e-9)
+    else:
+        assert orbit.free_rotation_multiplier is None
+
+
+# --- agreement with the sweeps ---
+
+@pytest.mark.parametrize('fm', [1500.0, 2500.0])
+def test_orbit_from_a_settled_sweep_point_matches_its_odte(fm):
+    """Lower branch (1500 Hz, contact kept) and upper (2500 Hz, 40 % separation)."""
+    model = GearPair.from_values({})
+    rig = Rig(model, fm)
+    rig.run(100_000)
+    stats = rig.measure(10_000)
+    phase = float(rig.clock[K.C_PHASE])
+    odte = []
+    for steps in (96, 128, 256):                  # and it must not depend on T/N
+        _, flow = _flow({}, steps, phase=phase)
+        orbit = find_orbit(flow, flow.state_on_section(rig.y, phase), fm)
+        assert orbit.stable and orbit.max_abs_multiplier < 1.0
+        assert orbit.stats.odte_m == pytest.approx(stats.odte_m, rel=0.01)
+        assert orbit.stats.dte_rms_m == pytest.approx(stats.dte_rms_m, rel=0.01)
+        odte.append(orbit.stats.odte_m)
+    assert max(odte) / min(odte) - 1 < 1e-3
+
+
+def test_odte_is_eq8_at_the_sweep_dt():
+    """FFT evaluation against a direct average of (x(t+dt) - x(t))² of a known signal."""
+    T, dt = 1 / 2300.0, 1e-5
+    t = np.arange(512) * T / 512
+    x = 1e-6 * np.sin(2 * np.pi * t / T) + 3e-7 * np.cos(6 * np.pi * t / T + 0.3)
+    tt = np.linspace(0, T, 20001)[:-1]
+    f = lambda s: 1e-6 * np.sin(2 * np.pi * s / T) + 3e-7 * np.cos(6 * np.pi * s / T + 0.3)
+    direct = math.sqrt(np.mean((f(tt + dt) - f(tt)) ** 2))
+    assert odte_at(x, T, dt) == pytest.approx(direct, rel=1e-9)
+
+
+# --- folds against the sweep's jumps ---
+
+def test_folds_lie_in_the_jump_intervals_of_the_default_sweep(nc_branch):
+    """The up sweep from 1000 Hz carries its history up to 2300 Hz; above the upper fold
+    the upper branch is the only attractor, so turning back there reproduces the full down
+    sweep's history below 2300 Hz. The grid is the default's (1000 * 1.01^n)."""
+    rows = run_sweep(SweepSpec(f_start=1000.0, f_stop=2300.0, ratio=1.01, direction='updown'))
+    up = [j for j in find_jumps(*branch(rows, 'up')) if j['kind'] == 'up']
+    down = [j for j in find_jumps(*branch(rows, 'down')) if j['kind'] == 'down']
+    assert up and down
+    j_up = max(up, key=lambda j: j['from_hz'])          # the primary loop's jumps
+    j_down = min(down, key=lambda j: j['to_hz'])
+    folds = [s['mesh_frequency_hz'] for s in nc_branch.special_points if s['kind'] == 'fold']
+    grid = 0.01
+
+    def inside(lo, hi):
+        a, b = min(lo, hi), max(lo, hi)
+        return [f for f in folds if a / (1 + grid) <= f <= b * (1 + grid)]
+    assert inside(j_up['from_hz'], j_up['to_hz']), (j_up, folds)
+    assert inside(j_down['from_hz'], j_down['to_hz']), (j_down, folds)
+    for s in nc_branch.special_points:
+        if s['kind'] == 'fold':
+            re = [m[0] for m in s['multipliers'] if abs(m[1]) < 1e-12]
+            assert min(abs(np.array(re) - 1.0)) < 1e-3      # a real multiplier at +1
+    # the lower branch grazes +b shortly before the upper fold (the rig's notes)
+    g = [s for s in nc_branch.special_points if s['kind'] == 'grazing' and s['shortly_before_fold']]
+    assert g and g[0]['edge'] == '+b' and abs(g[0]['dte_min_m'] - 2e-4) < 1e-12
+    assert nc_branch.stop_reason.startswith('parameter_bound')
+
+
+def test_unstable_orbit_between_the_folds_connects_the_stable_branches(nc_branch):
+    fm = 1800.0
+    rows = nc_branch.rows
+    # the three orbits at fm: nearest rows of each stability/branch part, re-solved at fm
+    parts = {}
+    for i in range(1, len(rows)):
+        a, b = rows[i - 1], rows[i]
+        if (a['mesh_frequency_hz'] - fm) * (b['mesh_frequency_hz'] - fm) <= 0:
+            key = ('stable' if a['stable'] else 'unstable', len(parts))
+            parts[key] = a
+    assert len(parts) == 3
+    model, flow = _flow({})
+    orbits = [find_orbit(flow, np.array([r['state_dte'], r['state_dte_rate']]), fm)
+              for r in sorted(parts.values(), key=lambda r: r['odte_m'])]
+    low, mid, high = orbits
+    assert low.stable and high.stable and not mid.stable
+    real_big = [m for m in mid.multipliers if abs(m.imag) < 1e-12 and m.real > 1.0]
+    assert len(real_big) == 1
+    mu, v = eigenvector(mid.monodromy, real_big[0])
+    ends = []
+    for sign in (1.0, -1.0):
+        z = mid.z + sign * 10.0 * v / np.max(np.abs(v / flow.chart.fd_scale))  # 10 FD steps
+        z = flow.flow(z, fm, periods=400).z
+        rec = flow.flow(z, fm, record=True)
+        ends.append(odte_at(rec.dte, flow.period(fm), model.dt))
+    assert sorted(ends)[0] < mid.stats.odte_m < sorted(ends)[1]
+    assert sorted(ends)[0] == pytest.approx(low.stats.odte_m, rel=1e-3)
+    assert sorted(ends)[1] == pytest.approx(high.stats.odte_m, rel=1e-3)
+
+
+# --- non-smooth mesh force ---
+
+def test_fd_multipliers_match_the_decay_of_a_perturbation_with_contact_loss():
+    """Upper branch at 2500 Hz, teeth apart ~40 % of the time, so the mesh force has a kink at
+    each edge. A small perturbation, integrated by the kernel over 25 periods, decays at the
+    FD multipliers' modulus. (The case with mesh_damping_in_backlash false is a limit: see
+    docs/orbits.md, "Force jumps".)"""
+    model = GearPair.from_values({})
+    rig = Rig(model, 2500.0)
+    rig.run(100_000)
+    phase = float(rig.clock[K.C_PHASE])
+    _, flow = _flow({}, phase=phase)
+    orbit = find_orbit(flow, flow.state_on_section(rig.y, phase), 2500.0, tol=1e-3)
+    assert orbit.stats.separation_fraction > 0.2
+    h = flow.chart.fd_scale
+    for d0 in (np.array([1e-8, 0.0]), np.array([0.0, 1e-4])):     # 100 FD steps
+        z = orbit.z + d0
+        norms = [np.linalg.norm(d0 / h)]
+        for _ in range(25):
+            z = flow.flow(z, 2500.0).z
+            norms.append(np.linalg.norm((z - orbit.z) / h))
+        rate = math.exp(np.polyfit(np.arange(26), np.log(norms), 1)[0])
+        assert rate == pytest.approx(orbit.max_abs_multiplier, rel=0.03)
+
+
+# --- period doubling ---
+
+PD_CASE = {'mesh_damping_ratio': 0.02}
+
+
+def _mathieu_monodromy(values, fm):
+    """Independent: the linear Mathieu-Hill equation of the DTE with the teeth in contact,
+    δx'' = -(r1²/J1 + r2²/J2)(c δx' + k(t) δx), integrated by scipy's DOP853."""
+    model = GearPair.from_values(values)
+    p = model.p
+    inv_m = p[K.P_R1] ** 2 / p[K.P_J1] + p[K.P_R2] ** 2 / p[K.P_J2]
+    c = mesh_damping(model.values)
+
+    def rhs(t, y):
+        k = K.mesh_stiffness(fm * t, p)
+        return [y[1], -inv_m * (c * y[1] + k * y[0])]
+    cols = [solve_ivp(rhs, (0, 1 / fm), e, method='DOP853', rtol=1e-11, atol=1e-14).y[:, -1]
+            for e in ([1.0, 0.0], [0.0, 1.0])]
+    return np.column_stack(cols)
+
+
+def test_period_doubling_and_the_doubled_branch():
+    """NC, mesh damping ratio 0.02, no excitation: the primary parametric tongue at fm ≈ 2fn."""
+    r = continue_branch(PD_CASE, ContinuationSettings(start=4900.0, stop=5300.0,
+                                                      max_points=400))
+    pds = [s for s in r.special_points if s['kind'] == 'period_doubling' and s['branch'] == 0]
+    assert len(pds) == 1
+    pd = pds[0]
+    f_pd = pd['mesh_frequency_hz']
+    mus = np.array([complex(*m) for m in pd['multipliers']])
+    assert np.min(np.abs(mus + 1.0)) < 1e-4
+    # scipy's monodromy of the linear Mathieu-Hill equation has -1 at the same frequency
+    ind = np.linalg.eigvals(_mathieu_monodromy(PD_CASE, f_pd))
+    assert np.min(np.abs(ind + 1.0)) < 2e-3
+    # the switched branch is period 2T: a fixed point of the 2T map, not of the T map
+    b1 = [row for row in r.rows if row['branch'] == 1]
+    assert b1 and all(row['period_multiple'] == 2 for row in b1)
+    _, flow1 = _flow(PD_CASE)
+    flow2 = flow1.with_period_multiple(2)
+    row = min(b1, key=lambda q: abs(q['mesh_frequency_hz'] - 5050.0))
+    z = np.array([row['state_dte'], row['state_dte_rate']])
+    f = row['mesh_frequency_hz']
+    h = flow1.chart.fd_scale
+    assert np.max(np.abs(flow2.flow(z, f).z - z) / h) < 1e-1
+    assert np.max(np.abs(flow1.flow(z, f).z - z) / h) > 1e3
+    assert row['separation_fraction'] > 0                   # it lives with contact loss
+    # at its root the doubled orbit's multipliers are the squares of the period-1 ones
+    first = b1[0]
+    m2 = np.sort([first['multiplier_1_re'], first['multiplier_2_re']])
+    assert m2 == pytest.approx(np.sort((mus ** 2).real), abs=1e-3)
+
+
+def test_forcing_period_with_excitation():
+    v = GearPair.from_values({'excitation': 'driver'}).values
+    assert forcing_period(v, 2000.0) == pytest.approx(50 / 2000.0)
+    assert forcing_period({**v, 'excitation_order': 5}, 2000.0) == pytest.approx(10 / 2000.0)
+    assert forcing_period({**v, 'excitation': 'none'}, 2000.0) == pytest.approx(1 / 2000.0)
+    model, flow = _flow({'excitation': 'driver', 'excitation_amplitude': 3e-5,
+                         'mesh_frequency': 1500.0}, 32)
+    orbit = find_orbit(flow, flow.chart.reduce(model.static_equilibrium()), 1500.0)
+    h = flow.chart.fd_scale
+    one_mesh = FlowMap(model.values, 'mesh_frequency', 32, 1)
+    one_mesh.mesh_cycles = 1                     # the map over 1/fm only
+    # 100x the Newton tolerance: the excitation makes 1/fm no period
+    assert np.max(np.abs(one_mesh.flow(orbit.z, 1500.0).z - orbit.z) / h) > 1.0
+
+
+# --- bad input and the CLI ---
+
+@pytest.mark.parametrize('args,name', [
+    (['--parameter', 'excitation', '--start', '1', '--stop', '2'], 'excitation'),
+    (['--parameter', 'mesh_damping_in_backlash', '--start', '0', '--stop', '1'],
+     'mesh_damping_in_backlash'),
+    (['--parameter', 'gear1_teeth', '--start', '40', '--stop', '60'], 'gear1_teeth'),
+    (['--parameter', 'dt', '--start', '1e-6', '--stop', '1e-5'], 'dt'),
+    (['--parameter', 'no_such', '--start', '1', '--stop', '2'], 'no_such'),
+    (['--f-start', '3000', '--f-stop', '2000'], 'start'),
+    (['--parameter', 'backlash', '--start', '4e-4', '--stop', '1e-4'], 'start'),
+    (['--parameter', 'backlash', '--start', '1e-4'], 'stop'),
+    (['--set', 'no_such=1'], 'no_such'),
+    (['--max-points', 'many'], 'max_points'),
+    (['--out', '/nonexistent-dir/x.csv'], 'out'),
+    (['--sweep-csv', '/nonexistent-dir/s.csv'], 'sweep-csv'),
+])
+def test_bad_input_exits_2_with_one_line(tmp_path, capsys, args, name):
+    out = ['--out', str(tmp_path / 'o.csv')] if '--out' not in args else []
+    assert cli_main(args + out) == 2
+    err = capsys.readouterr().err
+    assert err.count('\n') == 1 and err.startswith(f'continuation: error: {name}: ')
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_newton_that_cannot_converge_gives_a_stop_reason():
+    r = continue_branch({}, ContinuationSettings(start=2000.0, stop=2100.0, newton_tol=1e-9))
+    assert r.rows == [] and r.stop_reason.startswith('newton_failed')
+    assert r.fault is None
+
+
+def test_cli_end_to_end(tmp_path, capsys):
+    sweep = run_sweep(SweepSpec(f_start=2150.0, f_stop=2300.0, ratio=1.02, direction='updown',
+                                settle_steps=20_000, average_steps=5_000))
+    write_csv(sweep, tmp_path / 'sweep.csv')
+    out = tmp_path / 'branch.csv'
+    rc = cli_main(['--f-start', '2150', '--f-stop', '2300', '--out', str(out),
+                   '--sweep-csv', str(tmp_path / 'sweep.csv')])
+    assert rc == 0, capsys.readouterr().err
+    rows = read_csv_rows(out)
+    cols = list(rows[0])
+    for c in ('mesh_frequency_hz', 'odte_m', 'dte_rms_m', 'dte_min_m', 'dte_max_m',
+              'separation_fraction', 'backside_contact_fraction', 'clutch_in_disengaged_fraction',
+              'clutch_out_disengaged_fraction', 'max_abs_multiplier', 'stable', 'period_multiple',
+              'multiplier_1_re', 'multiplier_1_im', 'multiplier_2_re', 'multiplier_2_im',
+              'free_rotation_multiplier', 'branch'):
+        assert c in cols
+    assert 'multiplier_3_re' not in cols
+    assert {r['stable'] for r in rows} == {'0', '1'}
+    doc = json.loads(out.with_suffix('.json').read_text())
+    kinds = [s['kind'] for s in doc['special_points']]
+    assert 'fold' in kinds and 'grazing' in kinds
+    fold = next(s for s in doc['special_points'] if s['kind'] == 'fold')
+    assert 2217 < fold['mesh_frequency_hz'] < 2240 and len(fold['multipliers']) == 2
+    graze = next(s for s in doc['special_points'] if s['kind'] == 'grazing')
+    assert graze['edge'] == '+b'
+    assert doc['stop_reason'].startswith('parameter_bound')
+    assert out.with_suffix('.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    # the Rerun hook
+    x, y, st = branch_series([{k: float(v) for k, v in r.items()} for r in rows])
+    assert len(x) == len(rows) and st.dtype == bool and y[0] > 0
+
+
+def read_csv_rows(path):
+    import csv
+    with open(path, newline='') as fh:
+        return list(csv.DictReader(fh))
