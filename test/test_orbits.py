@@ -271,7 +271,10 @@ def test_bad_input_exits_2_with_one_line(tmp_path, capsys, args, name):
 
 
 def test_newton_that_cannot_converge_gives_a_stop_reason():
-    r = continue_branch({}, ContinuationSettings(start=2000.0, stop=2100.0, newton_tol=1e-9))
+    y0 = GearPair.from_values({}).static_equilibrium()
+    y0[3] += 5.0                     # 0.35 m/s of DTE rate: far outside Newton's reach
+    r = continue_branch({}, ContinuationSettings(start=2000.0, stop=2100.0, newton_max_iter=1),
+                        initial_state=y0)
     assert r.rows == [] and r.stop_reason.startswith('newton_failed')
     assert r.fault is None
 
