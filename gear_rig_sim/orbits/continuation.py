@@ -195,6 +195,8 @@ class _Tracer:
                 z, lam, lin, g, jac = self._evaluate(w)
             except ParameterError as exc:      # the iterate left the parameter's range
                 raise NoConvergence(f'corrector left the range of {exc.name}: {exc.reason}')
+            except OrbitFault as exc:          # a wild iterate, not an orbit of the branch
+                raise NoConvergence(f'kernel fault in a corrector iterate: {exc}')
             res = float(np.max(np.abs(g)))
             if res < self.s.newton_tol:
                 return self.point(z, lam, lin, jac, t_from if t_prev is None else t_prev, it)
@@ -206,7 +208,9 @@ class _Tracer:
             except np.linalg.LinAlgError:
                 break
             w = w + dw
-            if not np.all(np.isfinite(w)):
+            # an iterate far outside the range (or the step) has lost the branch
+            if not np.all(np.isfinite(w)) or not -0.25 < w[-1] < 1.25 or \
+                    abs(w[-1] - w_from[-1]) > 10 * max(ds, self.s.max_parameter_step):
                 break
         raise NoConvergence(f'corrector did not converge near {self.flow.parameter} = '
                             f'{self.lam(w[-1]):.9g} (residual {res:.3g} FD steps)')
