@@ -32,6 +32,7 @@ setup(
             'paper_study = gear_rig_sim.paper_study:main',
             'demo = gear_rig_sim.demo:main',
             'recover = gear_rig_sim.recorder_node:recover_main',
+            'continuation = gear_rig_sim.cli.continuation:main',
         ],
     },
 )
