@@ -2,7 +2,7 @@
 
 1. The full sweep of section 3 (1000..5000 Hz at ratio 1.01, up then down: 324 points of 1e5
    settle + 1e4 average steps at dt 1e-5 s, NC without excitation) through ``run_sweep``, then
-   through ``run_sweep_with_analysis`` with the default AnalysisSettings. Target: with/without
+   through ``run_sweep`` with ``SweepSpec.analysis`` set to the default AnalysisSettings. Target: with/without
    <= 1.3.
 2. The analysis alone, per point, split into the order spectrum and the Poincare window, on
    states saved from a short sweep, for several ``poincare_periods``; and with driver
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from dataclasses import replace
 import sys
 import time
 from pathlib import Path
@@ -26,9 +27,10 @@ sys.path.insert(0, str(REPO))
 
 from gear_rig_sim.model.gear_pair import GearPair  # noqa: E402
 from gear_rig_sim.model.rig import Rig  # noqa: E402
-from gear_rig_sim.model.sweep import CSV_COLUMNS, SweepSpec, run_sweep, sweep_plan  # noqa: E402
-from gear_rig_sim.response.point import (AnalysisSettings, analyse_point,  # noqa: E402
-                                         run_sweep_with_analysis)
+from gear_rig_sim.sweep.grid import sweep_plan  # noqa: E402
+from gear_rig_sim.sweep.results import CSV_COLUMNS  # noqa: E402
+from gear_rig_sim.sweep.runner import SweepSpec, run_sweep  # noqa: E402
+from gear_rig_sim.response.point import AnalysisSettings, analyse_point  # noqa: E402
 from gear_rig_sim.response.poincare import poincare_section  # noqa: E402
 from gear_rig_sim.response.spectra import order_spectrum  # noqa: E402
 
@@ -82,13 +84,14 @@ def main(argv=None) -> int:
     print(f'load average before: {load()}')
 
     # warm up the compiled kernels (cache load) outside the timed runs
-    run_sweep_with_analysis(SweepSpec({}, 2000.0, 2000.0, 1.01, 'up', 100, 10_000), settings)
+    run_sweep(SweepSpec({}, 2000.0, 2000.0, 1.01, 'up', 100, 10_000, analysis=settings))
 
     # 1. the full sweep, plain and analysed alternately (--repeat times), best of each
     best0 = best1 = (np.inf, np.inf)
     for _ in range(args.repeat):
         w0, c0, plain = timed(lambda: run_sweep(spec))
-        w1, c1, (rows, side) = timed(lambda: run_sweep_with_analysis(spec, settings))
+        side = []
+        w1, c1, rows = timed(lambda: run_sweep(replace(spec, analysis=settings), side=side))
         print(f'  run: plain {w0:.2f} s wall / {c0:.2f} s CPU, analysed {w1:.2f} s / {c1:.2f} s',
               flush=True)
         best0, best1 = min(best0, (w0, c0)), min(best1, (w1, c1))
@@ -100,7 +103,7 @@ def main(argv=None) -> int:
     print('| run | wall | CPU | per point |')
     print('|---|---|---|---|')
     print(f'| run_sweep | {w0:.2f} s | {c0:.2f} s | {1e3 * w0 / n_points:.1f} ms |')
-    print(f'| run_sweep_with_analysis | {w1:.2f} s | {c1:.2f} s | {1e3 * w1 / n_points:.1f} ms |')
+    print(f'| run_sweep with analysis | {w1:.2f} s | {c1:.2f} s | {1e3 * w1 / n_points:.1f} ms |')
     print(f'ratio with/without: wall {ratio_wall:.3f}, CPU {ratio_cpu:.3f} '
           f'(target <= {TARGET_RATIO}: {"met" if ratio_cpu <= TARGET_RATIO else "NOT met"})')
     print(f'sweep columns identical: {same}')

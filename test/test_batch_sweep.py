@@ -88,7 +88,8 @@ def test_sweep_writes_csv_and_summary_equal_to_run_sweep(tmp_path, capsys):
 def test_default_output_is_batch_sweep_csv_in_the_working_directory(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main(TINY + ['--direction', 'down']) == 0
-    assert sorted(os.listdir(tmp_path)) == ['batch_sweep.csv', 'batch_sweep.json']
+    assert sorted(os.listdir(tmp_path)) == ['batch_sweep.csv', 'batch_sweep.json',
+                                            'batch_sweep_spectra.npz']
     assert [r['direction'] for r in read_csv(tmp_path / 'batch_sweep.csv')] == ['down', 'down']
     assert 'batch_sweep.csv' in capsys.readouterr().err
 
@@ -146,7 +147,8 @@ def test_cases_run_in_parallel_and_each_equals_its_serial_run(tmp_path):
                       '--jobs', '2', '--out', str(out)])
     assert rc == 0
     assert sorted(os.listdir(tmp_path)) == ['study_cb.csv', 'study_cb.json',
-                                            'study_nc.csv', 'study_nc.json']
+                                            'study_cb_spectra.npz', 'study_nc.csv',
+                                            'study_nc.json', 'study_nc_spectra.npz']
     assert_rows_equal(read_csv(tmp_path / 'study_nc.csv'),
                       run_sweep(SweepSpec(dict(clutch_config='NC'), **TINY_SPEC)))
     assert_rows_equal(read_csv(tmp_path / 'study_cb.csv'),

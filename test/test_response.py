@@ -1,16 +1,19 @@
 """Tests of gear_rig_sim.response: each measure on a case whose answer is known independently."""
 import math
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from gear_rig_sim.model import kernel as K
 from gear_rig_sim.model.gear_pair import GearPair, linear_system
 from gear_rig_sim.model.rig import Rig
-from gear_rig_sim.model.sweep import CSV_COLUMNS, SweepSpec, run_sweep, write_csv
+from gear_rig_sim.sweep.results import CSV_COLUMNS, write_csv
+from gear_rig_sim.sweep.runner import SweepSpec, run_sweep
 from gear_rig_sim.response.lyapunov import largest_lyapunov
 from gear_rig_sim.response.point import (ANALYSIS_COLUMNS, SIDE_KEYS, AnalysisSettings,
-                                         analyse_point, run_sweep_with_analysis)
+                                         analyse_point)
 from gear_rig_sim.response.poincare import (classify_section, forcing_period, poincare_section,
                                             steps_per_period)
 from gear_rig_sim.response.spectra import mesh_order_amplitudes, order_spectrum
@@ -178,7 +181,7 @@ def test_period_two_after_the_flip():
     # 2T-strobe still drifts by 1 % of the orbit, though the section already reads period-2)
     model, rig, window, _ = settled(values, fm, settle=300_000)
     out = analyse_point(model, rig.y, rig.clock, window)
-    assert out['response_class'] == 'period-n' and out['poincare_period'] == 2
+    assert out['response_class'] == 'period-2' and out['poincare_period'] == 2
     # independently: the T-strobe alternates between two points, the 2T-strobe is constant
     t = 1.0 / fm
     x1 = independent_strobe(model, rig.y, rig.clock, t, 80)[40:]
@@ -272,7 +275,8 @@ def test_excitation_cost_is_capped():
 def test_sweep_columns_byte_identical_with_analysis(values, tmp_path):
     spec = SweepSpec(dict(values), 1000.0, 5000.0, 1.5, 'updown', 20_000, 10_000)
     plain = run_sweep(spec)
-    rows, side = run_sweep_with_analysis(spec, AnalysisSettings(max_section_steps=20_000))
+    side = []
+    rows = run_sweep(replace(spec, analysis=AnalysisSettings(max_section_steps=20_000)), side=side)
     assert len(rows) == len(plain) == len(side)
     write_csv(plain, tmp_path / 'plain.csv')
     write_csv(rows, tmp_path / 'analysed.csv')
@@ -288,7 +292,8 @@ def test_side_file_round_trip_and_figures(tmp_path):
     import matplotlib.image as mpimg
     spec = SweepSpec({}, 1000.0, 5000.0, 1.2, 'updown', 10_000, 10_000)
     settings = AnalysisSettings()
-    rows, side = run_sweep_with_analysis(spec, settings)
+    side = []
+    rows = run_sweep(replace(spec, analysis=settings), side=side)
     path = write_side_file(tmp_path / 'sweep.npz', rows, side, settings, 50, DT)
     sf = read_side_file(path)
     assert len(sf) == len(rows)

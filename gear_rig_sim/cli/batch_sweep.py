@@ -29,7 +29,10 @@ from ..sweep.summary import format_bands, summarize
 from ..model.params import MODEL_PARAMETERS, BY_NAME, ParameterError, parse_assignment
 from ..common.files import atomic_write, atomic_write_text
 from ..sweep.grid import DIRECTIONS, sweep_plan
-from ..sweep.results import summary_text, write_csv
+from ..response.figures import write_figures
+from ..response.point import AnalysisSettings, class_counts
+from ..response.sidefile import read_side_file, write_side_file
+from ..sweep.results import columns, summary_text, write_csv
 from ..sweep.runner import SweepSpec, run_many, run_sweep
 
 PROG = 'batch_sweep'
@@ -107,6 +110,16 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument('--jobs', metavar='N',
                    help='processes for --case sweeps (default: one per core); a single '
                         'sweep is sequential by nature (each point starts from the last)')
+    a = ap.add_argument_group('response analysis (docs/analysis.md)')
+    a.add_argument('--no-analysis', action='store_true',
+                   help='leave out the order spectra and response classes: the classic columns '
+                        'only, and no <out-stem>_spectra.npz')
+    a.add_argument('--poincare-periods', metavar='N',
+                   help=f'forcing periods of the Poincare section per point (default '
+                        f'{AnalysisSettings().poincare_periods})')
+    a.add_argument('--figures', action='store_true',
+                   help='also write <out-stem>_waterfall.png, _bifurcation.png and '
+                        '_poincare.png (the section of the point of largest ODTE)')
     return ap
 
 
@@ -199,7 +212,28 @@ class _Job:
     def __init__(self, name, spec, csv_path, json_path):
         self.name, self.spec, self.csv_path, self.json_path = name, spec, csv_path, json_path
         self.model = spec.check()           # every ParameterError surfaces here, before any run
-        self.points = len(sweep_plan(spec.f_start, spec.f_stop, spec.ratio, spec.direction))
+        self.points = len(spec.plan())
+
+    @property
+    def side_path(self) -> Path:
+        return self.csv_path.with_name(self.csv_path.stem + '_spectra.npz')
+
+    def figure_path(self, kind: str) -> Path:
+        return self.csv_path.with_name(f'{self.csv_path.stem}_{kind}.png')
+
+
+def _analysis(args) -> AnalysisSettings | None:
+    if args.no_analysis:
+        if args.poincare_periods is not None or args.figures:
+            raise ParameterError('no-analysis', 'goes with neither --poincare-periods nor '
+                                 '--figures')
+        return None
+    if args.poincare_periods is None:
+        return AnalysisSettings()
+    n = _number('poincare_periods', args.poincare_periods, int)
+    if not 2 <= n <= 100_000:
+        raise ParameterError('poincare_periods', f'{n} must be in [2, 100000]')
+    return AnalysisSettings(poincare_periods=n)
 
 
 def plan_jobs(args) -> list[_Job]:
@@ -213,8 +247,10 @@ def plan_jobs(args) -> list[_Job]:
         cases = [(None, {}, {})]
     jobs = []
     seen: dict[Path, str] = {}
+    analysis = _analysis(args)
     for name, cv, cs in cases:
-        spec = SweepSpec(values={**values, **cv}, label=name or '', **{**sweep, **cs})
+        spec = SweepSpec(values={**values, **cv}, label=name or '', analysis=analysis,
+                         **{**sweep, **cs})
         csv_path, json_path = _out_paths(args.out, args.summary, name)
         for p in (csv_path, json_path):
             if p.resolve() in seen:
@@ -261,7 +297,8 @@ class _Progress:
             self.stream.flush()
 
 
-def _write(job: _Job, rows: list[dict], argv: Sequence[str], wall: float) -> dict:
+def _write(job: _Job, rows: list[dict], side, argv: Sequence[str], wall: float,
+           figures: bool = False) -> dict:
     summary = summarize(rows)
     spec = job.spec
     summary['inputs'] = {
@@ -276,8 +313,17 @@ def _write(job: _Job, rows: list[dict], argv: Sequence[str], wall: float) -> dic
     summary['csv'] = str(job.csv_path)
     summary['rows'] = len(rows)
     summary['wall_time_s'] = round(wall, 3)
-    atomic_write(job.csv_path, lambda p: write_csv(rows, p))
+    analysis = job.spec.analysis
+    if analysis is not None:
+        summary['analysis'] = {'settings': analysis.as_dict(), 'side_file': str(job.side_path),
+                               'classes': class_counts(rows)}
+    atomic_write(job.csv_path, lambda p: write_csv(rows, p, columns(analysis is not None)))
     atomic_write_text(job.json_path, summary_text(summary))
+    if analysis is not None:
+        teeth, dt = job.model.values['gear1_teeth'], job.model.values['dt']
+        atomic_write(job.side_path, lambda p: write_side_file(p, rows, side, analysis, teeth, dt))
+        if figures:
+            write_figures(rows, read_side_file(job.side_path), job.figure_path)
     return summary
 
 
@@ -318,7 +364,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if len(jobs) == 1:
             bar = _Progress(err)
             try:
-                results = [run_sweep(jobs[0].spec, progress=bar)]
+                side = [] if jobs[0].spec.analysis is not None else None
+                results = [(run_sweep(jobs[0].spec, progress=bar, side=side), side)]
             finally:
                 bar.done()
         else:
@@ -332,8 +379,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
     status = 0
-    for job, rows in zip(jobs, results):
-        summary = _write(job, rows, argv, wall)
+    for job, (rows, side) in zip(jobs, results):
+        summary = _write(job, rows, side, argv, wall, args.figures)
         _report(job, rows, summary, err)
         if summary['faults']:
             status = 1

@@ -96,11 +96,8 @@ def poincare_png(rows, side: SideFile, index: int, path) -> Path:
     ax.plot(dte[start:] * 1e6, rate[start:], '.', color='C3', ms=4, label='classified')
     fm = side['mesh_frequency_hz'][index]
     cls = side['response_class'][index]
-    n = side['poincare_period'][index]
     lam = side['lyapunov_exponent_per_s'][index]
     title = f'{dirs[index]} {fm:.1f} Hz: {cls}'
-    if cls == 'period-n':
-        title += f' (n = {n})'
     if np.isfinite(lam):
         title += f', lambda = {lam:.3g} /s'
     ax.set_title(title, fontsize=9)
@@ -136,3 +133,15 @@ def _save(fig, path) -> Path:
     fig.savefig(path, dpi=110, bbox_inches='tight')
     plt.close(fig)
     return path
+
+
+def write_figures(rows, side: SideFile, path_for) -> list[Path]:
+    """The waterfall, the bifurcation-style diagram and the Poincare section of the point of
+    largest ODTE; ``path_for(kind)`` names each file (kind: waterfall, bifurcation, poincare)."""
+    out = [waterfall_png(rows, side, path_for('waterfall')),
+           bifurcation_png(rows, side, path_for('bifurcation'))]
+    ok = [i for i, r in enumerate(rows) if r.get('status', 'ok') == 'ok']
+    if ok:
+        peak = max(ok, key=lambda i: rows[i]['odte_m'])
+        out.append(poincare_png(rows, side, peak, path_for('poincare')))
+    return out

@@ -6,23 +6,19 @@ for the side file. It never mutates the state: the Poincare window and the Lyapu
 copies, so the sweep continues from where its averaging window ended whether the analysis ran
 or not.
 
-:func:`run_sweep_with_analysis` is :func:`gear_rig_sim.model.sweep.run_sweep`'s loop, step for
-step, with the window's DTE samples kept (``Rig.measure(steps, dte_out=...)``, which only writes
-the samples the kernel computes anyway) and :func:`analyse_point` called after each window. Its
-rows hold every sweep column with the same values as ``run_sweep``'s.
+``gear_rig_sim.sweep.runner.run_sweep`` calls it after each averaging window when a sweep runs
+with analysis; ``sweep_node`` calls it with the state the sim reports at the window's end.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from ..model import kernel as K
 from ..model.gear_pair import GearPair
-from ..model.rig import NumericalFault, Rig
-from ..model.sweep import CSV_COLUMNS, SweepSpec, sweep_plan
 from .lyapunov import largest_lyapunov
 from .poincare import (Tolerances, classify_section, forcing_period, poincare_section,
                        section_period, steps_per_period)
@@ -32,9 +28,6 @@ from .spectra import MESH_ORDERS, OrderSpectrum, mesh_order_amplitudes, order_co
 #: The CSV columns the analysis adds, after the sweep's own, in this order.
 ANALYSIS_COLUMNS = tuple(order_column(o) for o in MESH_ORDERS) + (
     'response_class', 'poincare_period', 'lyapunov_exponent_per_s')
-
-#: The columns of a sweep CSV with the analysis.
-CSV_COLUMNS_WITH_ANALYSIS = tuple(CSV_COLUMNS) + ANALYSIS_COLUMNS
 
 #: The non-column entries of :func:`analyse_point`'s result (the side file's per-point arrays).
 SIDE_KEYS = ('spectrum_amplitude_m', 'spectrum_resolution_hz', 'spectrum_span_s',
@@ -72,7 +65,8 @@ class AnalysisSettings:
         return asdict(self)
 
 
-def _nan_result(reason: str = 'undetermined') -> dict:
+def nan_result(reason: str = 'undetermined') -> dict:
+    """The analysis columns of a point that could not be analysed (a fault)."""
     out: dict[str, Any] = {c: float('nan') for c in ANALYSIS_COLUMNS}
     out['response_class'] = reason
     out['poincare_period'] = 0
@@ -85,7 +79,7 @@ def analyse_point(model: GearPair, y: np.ndarray, clock: np.ndarray, dte_window:
     largest Lyapunov exponent of one sweep point. ``y`` and ``clock`` are not mutated."""
     fm = float(clock[K.C_FM])
     teeth = int(model.values['gear1_teeth'])
-    out = _nan_result()
+    out = nan_result()
 
     # --- order spectrum of the averaging window ---
     try:
@@ -113,7 +107,7 @@ def analyse_point(model: GearPair, y: np.ndarray, clock: np.ndarray, dte_window:
     out['poincare_step_s'] = period / n
     out['lyapunov_periods'] = 0
     if periods < 2:
-        out.update({k: v for k, v in _empty_side().items() if k.startswith('poincare_d')})
+        out.update({k: v for k, v in empty_side().items() if k.startswith('poincare_d')})
         out['poincare_periods_run'] = 0
         return out
     section = poincare_section(model, y, clock, periods, settings.min_steps_per_period)
@@ -129,7 +123,7 @@ def analyse_point(model: GearPair, y: np.ndarray, clock: np.ndarray, dte_window:
     tol = settings.tolerances
     nper = section_period(keep / scale, tol)
     if nper >= 1:
-        out['response_class'] = 'period-1' if nper == 1 else 'period-n'
+        out['response_class'] = f'period-{nper}'
         out['poincare_period'] = nper
         return out
     # not periodic: the exponent decides between chaos, a torus and a slow transient. It
@@ -145,54 +139,13 @@ def analyse_point(model: GearPair, y: np.ndarray, clock: np.ndarray, dte_window:
             out['lyapunov_periods'] = est.periods
             lam_T = est.per_period if est.periods else None
     cls, nper = classify_section(keep, scale, lam_T, tol)
-    out['response_class'] = cls
+    out['response_class'] = f'period-{int(nper)}' if cls == 'period-n' else cls
     out['poincare_period'] = int(nper)
     return out
 
 
-def run_sweep_with_analysis(spec: SweepSpec, settings: AnalysisSettings = AnalysisSettings(),
-                            progress: Callable[[int, int, dict], None] | None = None
-                            ) -> tuple[list[dict], list[dict]]:
-    """``run_sweep``'s loop with :func:`analyse_point` after each window.
-
-    Returns ``(rows, side)``: rows with :data:`CSV_COLUMNS_WITH_ANALYSIS`, and per point the
-    side-file arrays (:data:`SIDE_KEYS`) for :func:`gear_rig_sim.response.sidefile.write_side_file`.
-    """
-    model = spec.check()
-    plan = sweep_plan(spec.f_start, spec.f_stop, spec.ratio, spec.direction)
-    rig = Rig(model, plan[0][1])
-    teeth = model.values['gear1_teeth']
-    window = np.empty(spec.average_steps)
-    rows, side = [], []
-    for i, (direction, f) in enumerate(plan):
-        rig.set_mesh_frequency(f)
-        row = {'direction': direction, 'point': i, 'mesh_frequency_hz': f,
-               'shaft_speed_rpm': 60.0 * f / teeth}
-        try:
-            if spec.settle_steps:
-                rig.run(spec.settle_steps)
-            stats = rig.measure(spec.average_steps, dte_out=window).as_dict()
-            stats.pop('steps')
-            row.update(stats)
-            row['status'] = 'ok'
-        except NumericalFault as exc:
-            row.update({k: float('nan') for k in CSV_COLUMNS if k not in row})
-            row['status'] = f'fault: {exc}'
-            res = _nan_result()
-            row.update({k: res[k] for k in ANALYSIS_COLUMNS})
-            rows.append(row)
-            side.append(_empty_side())
-            break
-        res = analyse_point(model, rig.y, rig.clock, window, settings)
-        row.update({k: res[k] for k in ANALYSIS_COLUMNS})
-        rows.append(row)
-        side.append({k: res[k] for k in SIDE_KEYS})
-        if progress:
-            progress(i, len(plan), row)
-    return rows, side
-
-
-def _empty_side() -> dict:
+def empty_side() -> dict:
+    """The side-file arrays of a point without analysis."""
     return {'spectrum_amplitude_m': np.empty(0), 'spectrum_resolution_hz': float('nan'),
             'spectrum_span_s': float('nan'), 'poincare_dte_m': np.empty(0),
             'poincare_dte_rate_m_per_s': np.empty(0), 'poincare_periods_run': 0,
@@ -206,3 +159,14 @@ def parse_analysis_value(column: str, text: str):
     if column == 'poincare_period':
         return int(text)
     return float(text)
+
+
+def class_counts(rows) -> dict[str, int]:
+    """How many points of each response class, for a summary."""
+    out: dict[str, int] = {}
+    for r in rows:
+        cls = r.get('response_class')
+        if cls is None:
+            continue
+        out[cls] = out.get(cls, 0) + 1
+    return dict(sorted(out.items()))

@@ -45,22 +45,24 @@ def write_side_file(path, rows: list[dict], side: list[dict], settings, gear1_te
     pr, _ = _pad([s['poincare_dte_rate_m_per_s'] for s in side], np.float64)
     meta = {'format_version': FORMAT_VERSION, 'gear1_teeth': int(gear1_teeth), 'dt_s': float(dt),
             'settings': settings.as_dict() if hasattr(settings, 'as_dict') else dict(settings)}
-    np.savez_compressed(
-        path,
-        direction=np.array([r['direction'] for r in rows], dtype='U8'),
-        point=np.array([r['point'] for r in rows], dtype=np.int64),
-        mesh_frequency_hz=np.array([r['mesh_frequency_hz'] for r in rows], dtype=float),
-        response_class=np.array([r.get('response_class', '') for r in rows], dtype='U16'),
-        poincare_period=np.array([r.get('poincare_period', 0) for r in rows], dtype=np.int64),
-        lyapunov_exponent_per_s=np.array([r.get('lyapunov_exponent_per_s', np.nan)
-                                          for r in rows], dtype=float),
-        spectrum_amplitude_m=spec, spectrum_bins=bins,
-        spectrum_resolution_hz=np.array([s['spectrum_resolution_hz'] for s in side], float),
-        spectrum_span_s=np.array([s['spectrum_span_s'] for s in side], float),
-        poincare_dte_m=pd, poincare_dte_rate_m_per_s=pr, poincare_points=npts,
-        poincare_step_s=np.array([s['poincare_step_s'] for s in side], float),
-        settings_json=np.array(json.dumps(meta)))
-    return path if path.suffix == '.npz' else path.with_name(path.name + '.npz')
+    # through a file object: savez appends .npz to a path that does not end in it
+    with open(path, 'wb') as fh:
+        np.savez_compressed(
+            fh,
+            direction=np.array([r['direction'] for r in rows], dtype='U8'),
+            point=np.array([r['point'] for r in rows], dtype=np.int64),
+            mesh_frequency_hz=np.array([r['mesh_frequency_hz'] for r in rows], dtype=float),
+            response_class=np.array([r.get('response_class', '') for r in rows], dtype='U16'),
+            poincare_period=np.array([r.get('poincare_period', 0) for r in rows], dtype=np.int64),
+            lyapunov_exponent_per_s=np.array([r.get('lyapunov_exponent_per_s', np.nan)
+                                              for r in rows], dtype=float),
+            spectrum_amplitude_m=spec, spectrum_bins=bins,
+            spectrum_resolution_hz=np.array([s['spectrum_resolution_hz'] for s in side], float),
+            spectrum_span_s=np.array([s['spectrum_span_s'] for s in side], float),
+            poincare_dte_m=pd, poincare_dte_rate_m_per_s=pr, poincare_points=npts,
+            poincare_step_s=np.array([s['poincare_step_s'] for s in side], float),
+            settings_json=np.array(json.dumps(meta)))
+    return path
 
 
 @dataclass(frozen=True)

@@ -63,7 +63,7 @@ def run_cases(cases: list[Case], settings: dict, out: Path, jobs: int | None,
     log(f'{len(specs)} up/down sweeps of {n_pts} points on {n_proc} processes'
         f'{f" ({len(cases) - len(specs)} refused)" if len(specs) < len(cases) else ""}')
     t0 = time.monotonic()
-    results = run_many(specs, jobs=n_proc) if specs else []
+    results = [rows for rows, _ in run_many(specs, jobs=n_proc)] if specs else []
     sweeps_wall = time.monotonic() - t0
     for c, rows in zip(runnable, results):
         path = out / f'{c.name}.csv'

@@ -13,17 +13,35 @@ from pathlib import Path
 from typing import Any
 
 from ..model.metrics import STAT_FIELDS
+from ..response.point import ANALYSIS_COLUMNS
 
 CSV_COLUMNS = ('direction', 'point', 'mesh_frequency_hz', 'shaft_speed_rpm') + tuple(
     f for f in STAT_FIELDS if f != 'steps') + ('status',)
+#: the columns of a sweep run with analysis: the classic ones, unchanged, then the analysis's
+CSV_COLUMNS_WITH_ANALYSIS = CSV_COLUMNS + ANALYSIS_COLUMNS
 #: columns that hold text; the others are numbers
-TEXT_COLUMNS = ('direction', 'status')
+TEXT_COLUMNS = ('direction', 'status', 'response_class')
+#: integer columns (a fault row holds NaN in the counts)
+INT_COLUMNS = ('point', 'clutch_in_disengage_events', 'clutch_out_disengage_events',
+               'poincare_period')
+#: numeric columns left empty where the value was not computed
+EMPTY_WHEN_NAN = ('lyapunov_exponent_per_s',)
+
+
+def columns(analysis: bool) -> tuple[str, ...]:
+    return CSV_COLUMNS_WITH_ANALYSIS if analysis else CSV_COLUMNS
 
 
 def format_value(v):
     # float(v): numpy 2 spells repr(np.float64(x)) 'np.float64(x)'; repr of a Python float is
     # the shortest text that reads back to the same double
     return repr(float(v)) if isinstance(v, float) else v
+
+
+def _cell(k, v):
+    if k in EMPTY_WHEN_NAN and isinstance(v, float) and v != v:
+        return ''
+    return format_value(v)
 
 
 class CsvAppender:
@@ -37,7 +55,7 @@ class CsvAppender:
         self._fh.flush()
 
     def append(self, row: dict) -> None:
-        self._w.writerow({k: format_value(v) for k, v in row.items()})
+        self._w.writerow({k: _cell(k, v) for k, v in row.items()})
         self._fh.flush()
 
     def close(self) -> None:
@@ -65,10 +83,10 @@ def read_csv(path) -> list[dict]:
         for r in csv.DictReader(fh):
             row: dict[str, Any] = {}
             for k, v in r.items():
-                if k in TEXT_COLUMNS or k == 'response_class':
+                if k in TEXT_COLUMNS:
                     row[k] = v
-                elif k == 'point' or k.endswith('_events') or k == 'poincare_period':
-                    row[k] = float(v) if v in ('nan', '') else int(v)  # a fault row has NaN counts
+                elif k in INT_COLUMNS:
+                    row[k] = float(v) if v in ('nan', '') else int(v)
                 else:
                     row[k] = float(v) if v != '' else float('nan')
             out.append(row)

@@ -12,8 +12,12 @@ from dataclasses import dataclass, field
 from multiprocessing import get_context
 from typing import Callable, Iterable
 
+import numpy as np
+
 from ..model.gear_pair import GearPair
 from ..model.rig import NumericalFault, Rig
+from ..response.point import (ANALYSIS_COLUMNS, SIDE_KEYS, AnalysisSettings, analyse_point,
+                              empty_side, nan_result)
 from .grid import PAPER, check_windows, sweep_plan
 from .results import CSV_COLUMNS
 
@@ -29,6 +33,8 @@ class SweepSpec:
     settle_steps: int = PAPER.settle_steps
     average_steps: int = PAPER.average_steps
     label: str = ''
+    #: order spectra and response class per point (None: the classic columns only)
+    analysis: AnalysisSettings | None = None
 
     def plan(self) -> list[tuple[str, float]]:
         return sweep_plan(self.f_start, self.f_stop, self.ratio, self.direction)
@@ -46,20 +52,30 @@ def point_row(direction: str, index: int, f: float, teeth: int) -> dict:
             'shaft_speed_rpm': 60.0 * f / teeth}
 
 
-def fault_row(row: dict, reason: str) -> dict:
+def fault_row(row: dict, reason: str, analysis: bool = False) -> dict:
     """A point that hit a numerical fault: NaN statistics and the reason."""
     row.update({k: float('nan') for k in CSV_COLUMNS if k not in row})
     row['status'] = f'fault: {reason}'
+    if analysis:
+        res = nan_result()
+        row.update({k: res[k] for k in ANALYSIS_COLUMNS})
     return row
 
 
-def run_sweep(spec: SweepSpec, progress: Callable[[int, int, dict], None] | None = None
-              ) -> list[dict]:
-    """Run one sweep and return a row per point (the CSV columns)."""
+def run_sweep(spec: SweepSpec, progress: Callable[[int, int, dict], None] | None = None,
+              side: list | None = None) -> list[dict]:
+    """Run one sweep and return a row per point (the CSV columns).
+
+    With ``spec.analysis`` every row also has the analysis columns, computed on copies of the
+    state after the averaging window (the sweep itself is the same bit for bit), and ``side``
+    (a list, if given) receives each point's spectrum and Poincare section for the side file.
+    """
     model = spec.check()
     plan = spec.plan()
     rig = Rig(model, plan[0][1])
     teeth = model.values['gear1_teeth']
+    analysis = spec.analysis
+    window = np.empty(spec.average_steps) if analysis is not None else None
     rows = []
     for i, (direction, f) in enumerate(plan):
         rig.set_mesh_frequency(f)
@@ -67,27 +83,45 @@ def run_sweep(spec: SweepSpec, progress: Callable[[int, int, dict], None] | None
         try:
             if spec.settle_steps:
                 rig.run(spec.settle_steps)
-            stats = rig.measure(spec.average_steps).as_dict()
+            stats = rig.measure(spec.average_steps, dte_out=window).as_dict()
             stats.pop('steps')
             row.update(stats)
             row['status'] = 'ok'
         except NumericalFault as exc:
-            rows.append(fault_row(row, str(exc)))
+            rows.append(fault_row(row, str(exc), analysis is not None))
+            if side is not None and analysis is not None:
+                side.append(empty_side())
             break
+        if analysis is not None:
+            res = analyse_point(model, rig.y, rig.clock, window, analysis)
+            row.update({k: res[k] for k in ANALYSIS_COLUMNS})
+            if side is not None:
+                side.append({k: res[k] for k in SIDE_KEYS})
         rows.append(row)
         if progress:
             progress(i, len(plan), row)
     return rows
 
 
-def run_many(specs: Iterable[SweepSpec], jobs: int | None = None) -> list[list[dict]]:
-    """Run independent sweeps in parallel on all cores (results in the order given)."""
+def run_case(spec: SweepSpec) -> tuple[list[dict], list[dict] | None]:
+    """One sweep as one task: its rows, and with analysis the side-file arrays per point.
+
+    The unit of work of :func:`run_many` and of a Dask worker: inputs and outputs are plain
+    data, so a task writes nothing where it runs.
+    """
+    side = [] if spec.analysis is not None else None
+    return run_sweep(spec, side=side), side
+
+
+def run_many(specs: Iterable[SweepSpec], jobs: int | None = None
+             ) -> list[tuple[list[dict], list[dict] | None]]:
+    """Run independent sweeps in parallel on all cores; :func:`run_case` results in order."""
     specs = list(specs)
     for s in specs:
         s.check()
     jobs = jobs or os.cpu_count() or 1
     if jobs == 1 or len(specs) == 1:
-        return [run_sweep(s) for s in specs]
+        return [run_case(s) for s in specs]
     with ProcessPoolExecutor(max_workers=min(jobs, len(specs)),
                              mp_context=get_context('spawn')) as pool:
-        return list(pool.map(run_sweep, specs))
+        return list(pool.map(run_case, specs))
