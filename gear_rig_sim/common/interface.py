@@ -25,6 +25,10 @@ Topics published by ``sim_node`` (all stamps are sim time):
     header values come first (indices ``H_*`` below), then ``layout.dim[0].size`` DTE samples [m].
 ``/clock`` (rosgraph_msgs/Clock), ``/diagnostics`` (diagnostic_msgs/DiagnosticArray).
 
+Topics published by ``sweep_node`` (relative names, so under its namespace): ``sweep/odte``
+(sensor_msgs/JointState, one per sweep point), ``sweep/point`` (std_msgs/Float64MultiArray) and
+``sweep/summary`` (std_msgs/String, transient local); ``docs/sweep.md`` explains them.
+
 Services of ``sim_node`` (std_srvs/Trigger): ``~/pause``, ``~/play``, ``~/step`` (advance
 ``step_ticks`` ticks while paused, returning when they are published), ``~/reset`` (static
 equilibrium, parameters kept).
@@ -37,6 +41,9 @@ CLUTCH_ENGAGED = 'clutch_engaged'
 DTE_BATCH = 'dte_batch'
 CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
+SWEEP_ODTE = 'sweep/odte'
+SWEEP_POINT = 'sweep/point'
+SWEEP_SUMMARY = 'sweep/summary'
 
 JOINT_NAMES = ('driver', 'gear1', 'gear2', 'load')
 MESH_NAMES = ('dte', 'mesh_deflection')
