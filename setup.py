@@ -31,7 +31,7 @@ setup(
             'replay = gear_rig_sim.cli.replay:main',
             'paper_study = gear_rig_sim.study.paper_study:main',
             'demo = gear_rig_sim.cli.demo:main',
-            'recover = gear_rig_sim.nodes.recorder_node:recover_main',
+            'recover = gear_rig_sim.cli.recover:main',
         ],
     },
 )

@@ -33,6 +33,8 @@ sys.path.insert(0, str(REPO / 'test'))
 
 from benchlib import machine                     # noqa: E402
 from gear_rig_sim import bag as bagmod           # noqa: E402
+from gear_rig_sim.bag.msgdefs import message_definition  # noqa: E402
+from gear_rig_sim.bag.qos import qos_dict        # noqa: E402
 from gear_rig_sim.common import interface as I          # noqa: E402
 
 
@@ -58,8 +60,8 @@ def bench_write_path(n: int, compression: str = 'zstd') -> dict:
     try:
         w = bagmod.BagWriter(tmp / 'b', compression=compression, chunk_size=1 << 20)
         t = w.add_topic('/joint_states', 'sensor_msgs/msg/JointState',
-                        bagmod.message_definition('sensor_msgs/msg/JointState'),
-                        [bagmod.qos_dict()])
+                        message_definition('sensor_msgs/msg/JointState'),
+                        [qos_dict()])
         k = len(payloads)
         t0 = time.perf_counter()
         for i in range(n):
@@ -89,7 +91,7 @@ def bench_callback_path(n: int) -> dict:
             Parameter('output', value=str(tmp / 'b')), Parameter('topics', value=['/none']),
             Parameter('topic_prefixes', value=['']), Parameter('diagnostics_period', value=0.0)])
         index = node.bag.add_topic('/joint_states', 'sensor_msgs/msg/JointState',
-                                   bagmod.message_definition('sensor_msgs/msg/JointState'))
+                                   message_definition('sensor_msgs/msg/JointState'))
         from gear_rig_sim.nodes.recorder_node import MODE_TRUSTED_STAMP, TopicState
         st = TopicState('/joint_states', 'sensor_msgs/msg/JointState', index, MODE_TRUSTED_STAMP)
         node._streams[index] = (-1, time.monotonic())

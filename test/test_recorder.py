@@ -18,6 +18,8 @@ import yaml
 from helpers import spin_until
 
 from gear_rig_sim import bag as bagmod
+from gear_rig_sim.bag.msgdefs import message_definition
+from gear_rig_sim.bag.qos import qos_dict
 from gear_rig_sim.common import interface as I
 
 TIMEOUT = 10.0
@@ -192,7 +194,7 @@ def joint_state_bytes(i):
 def test_bag_writer_round_trip(tmp_path, compression):
     w = bagmod.BagWriter(tmp_path / 'b', compression=compression, chunk_size=16 * 1024)
     t = w.add_topic('/joint_states', 'sensor_msgs/msg/JointState',
-                    bagmod.message_definition('sensor_msgs/msg/JointState'), [bagmod.qos_dict()])
+                    message_definition('sensor_msgs/msg/JointState'), [qos_dict()])
     for i in range(2000):
         w.write(t, i * 1_000_000, joint_state_bytes(i))
     w.close()
@@ -235,7 +237,7 @@ def test_split_by_size_and_duration_give_readable_files_with_consistent_metadata
         out = tmp_path / name
         w = bagmod.BagWriter(out, chunk_size=8 * 1024, **kwargs)
         t = w.add_topic('/joint_states', 'sensor_msgs/msg/JointState',
-                        bagmod.message_definition('sensor_msgs/msg/JointState'), [bagmod.qos_dict()])
+                        message_definition('sensor_msgs/msg/JointState'), [qos_dict()])
         n = 3000
         for i in range(n):
             w.write(t, i * 1_000_000, joint_state_bytes(i))

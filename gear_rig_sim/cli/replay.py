@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import bag as bagmod
+from ..bag.layout import BagError, mcap_files
 from ..common import interface as I
 from ..common.cdr import float64_multiarray_values
 
@@ -78,11 +78,11 @@ def read_bag(path, dte_topic=f'/{I.DTE_BATCH}', ns='') -> BagData:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     path = Path(path)
-    files = [path] if path.is_file() else bagmod.mcap_files(path)
+    files = [path] if path.is_file() else mcap_files(path)
     if not files:
-        raise bagmod.BagError(f'{path}: no .mcap files')
+        raise BagError(f'{path}: no .mcap files')
     js, ms, ce = (f'{ns}/{I.JOINT_STATES}', f'{ns}/{I.MESH_STATE}', f'{ns}/{I.CLUTCH_ENGAGED}')
-    odte_topic = '/sweep/odte'
+    odte_topic = f'/{I.SWEEP_ODTE}'
     wanted = {dte_topic, js, ms, ce, odte_topic}
     out = BagData()
     decoders = DecoderFactory()
@@ -251,14 +251,12 @@ def log_bag(rec, data: BagData, sweep_rows=None, max_dte_points=2_000_000, teeth
         series('dte/backlash_neg', bt, -b, '-b', (150, 150, 150), 0.5, visible=False)
         series('mesh_frequency', bt, heads[:, I.H_MESH_FREQUENCY_END], 'mesh frequency',
                (90, 90, 200))
-        dt = heads[:, I.H_DT]
         n = np.array([len(x) for x in data.dte_v], dtype=float)
         n[n == 0] = 1
         for col, name in ((I.H_CLUTCH_IN_DISENGAGED, 'in'), (I.H_CLUTCH_OUT_DISENGAGED, 'out')):
             if np.any(heads[:, col]):
                 series(f'clutch/disengaged_fraction/{name}', bt, heads[:, col] / n,
                        f'clutch_{name} disengaged fraction')
-        del dt
     if data.mesh:
         m = np.array([(t, d) for t, d, _ in data.mesh])
         # points, not a line: at tick rate (or decimated in fast mode) the DTE is aliased
@@ -435,7 +433,7 @@ def main(args=None):
     prefix = '/' + ns.sim_namespace.strip('/') if ns.sim_namespace.strip('/') else ''
     try:
         data = read_bag(bag_path, dte_topic=f'{prefix}/{I.DTE_BATCH}', ns=prefix)
-    except bagmod.BagError as exc:
+    except BagError as exc:
         print(f'replay: {exc}', file=sys.stderr)
         return 2
     sweep_rows = read_sweep_csv(ns.sweep_csv) if ns.sweep_csv else None

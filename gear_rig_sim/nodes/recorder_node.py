@@ -1,8 +1,10 @@
 """recorder_node: records the rig's topics into a rosbag2-compatible MCAP bag, losing nothing.
 
 Every subscription is ``raw=True``: the serialized CDR bytes go straight into the MCAP writer
-(:mod:`gear_rig_sim.bag`); nothing is deserialized on the hot path. The few fields the recorder
-needs (stamps, the dte_batch sequence number) are read from the bytes (:mod:`.cdr_peek`).
+(:mod:`gear_rig_sim.bag.writer`); nothing is deserialized on the hot path. Each topic's schema
+and type hash come from rosbags' Jazzy typestore (:mod:`gear_rig_sim.bag.msgdefs`). The few fields
+the recorder needs (stamps, the dte_batch sequence number) are read from the bytes
+(:mod:`gear_rig_sim.common.cdr`).
 
 Log time is sim time (docs/recording.md):
 
@@ -27,11 +29,10 @@ largest of these counts (they can see the same loss twice). Drops are published 
 """
 from __future__ import annotations
 
-import argparse
 import heapq
 import importlib
 import itertools
-import json
+import posixpath
 import signal
 import sys
 import time
@@ -48,13 +49,18 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 from rclpy.signals import SignalHandlerOptions
 
 from .. import bag as bagmod
+from ..bag.msgdefs import first_field_is_time, message_definition, split_type_name, type_hash
+from ..bag.qos import qos_dict
+from ..bag.summary import LOG_TIME_RULE, write_summary
 from ..common.cdr import dte_batch_peek, stamp_ns
 from ..common.interface import (CLOCK, CLUTCH_ENGAGED, CLUTCH_STATES, DIAGNOSTICS, DTE_BATCH,
-                        JOINT_STATES, MESH_STATE)
+                                JOINT_STATES, MESH_STATE, SWEEP_ODTE, SWEEP_POINT,
+                                SWEEP_SUMMARY)
 
 NODE_NAME = 'recorder_node'
 RIG_TOPICS = (JOINT_STATES, MESH_STATE, CLUTCH_STATES, CLUTCH_ENGAGED, DTE_BATCH)
-DEFAULT_PREFIXES = ('/sweep/',)
+# the namespace all the sweep's result topics are under: '/sweep/'
+DEFAULT_PREFIXES = ('/' + posixpath.commonpath([SWEEP_ODTE, SWEEP_POINT, SWEEP_SUMMARY]) + '/',)
 DEFAULT_EXCLUDE = ('/rosout', '/parameter_events')
 MAX_BUFFERED = 200_000        # messages held for reordering at most (bounds memory)
 DRAIN_MAX = 256               # queued messages taken per callback, see _drain_subscription
@@ -63,17 +69,11 @@ DRAIN_MAX = 256               # queued messages taken per callback, see _drain_s
 MODE_TRUSTED_STAMP, MODE_DTE_BATCH, MODE_CHECKED_STAMP, MODE_SIM_NOW = range(4)
 MODE_NAMES = ('stamp (sim source)', 'dte_batch last sample', 'stamp if sim time', 'latest sim time')
 
-LOG_TIME_RULE = (
-    'log time = sim time: /clock and Header-stamped rig topics use their stamp; dte_batch the '
-    'time of its last sample; other Header/Time-stamped topics their stamp unless it is more '
-    'than stamp_tolerance ahead of the latest sim time; everything else the latest sim time; '
-    'put in order by a reorder buffer (reorder_window, sim-time watermark), a late message '
-    'clamped to be non-decreasing. publish_time = the unclamped time. See docs/recording.md.')
-
 
 def import_message_type(type_name: str):
-    """The Python class of 'pkg/msg/Type'; raises ImportError/AttributeError if not installed."""
-    pkg, name = bagmod.split_type_name(type_name)
+    """The Python class of 'pkg/msg/Type' (the type support a subscription needs, even a raw
+    one); raises ImportError/AttributeError if not installed."""
+    pkg, name = split_type_name(type_name)
     return getattr(importlib.import_module(f'{pkg}.msg'), name)
 
 
@@ -81,7 +81,7 @@ def qos_to_dict(qos: QoSProfile) -> dict:
     def duration(d):
         ns = d.nanoseconds
         return {'sec': ns // 1_000_000_000, 'nsec': ns % 1_000_000_000}
-    return bagmod.qos_dict(
+    return qos_dict(
         history=qos.history.name.lower(), depth=qos.depth,
         reliability=qos.reliability.name.lower(), durability=qos.durability.name.lower(),
         deadline=duration(qos.deadline), lifespan=duration(qos.lifespan),
@@ -317,16 +317,21 @@ class RecorderNode(Node):
             log.warning(f'not recording {name}: its type {type_name} is not installed here '
                         f'({type(exc).__name__}: {exc}); recording the other topics')
             return
+        offered_hash = str(publishers[0].topic_type_hash) if publishers else ''
+        if not offered_hash.startswith('RIHS01_'):
+            offered_hash = ''
         try:
-            definition = bagmod.message_definition(type_name)
+            definition, rihs01 = message_definition(type_name), type_hash(type_name)
         except bagmod.BagError as exc:
-            definition = ''
+            definition, rihs01 = '', offered_hash
             log.warning(f'{name}: {exc}; recording it without a schema (readers will get raw '
                         'CDR bytes only)')
+        if definition and offered_hash and offered_hash != rihs01:
+            log.warning(f'{name}: the publisher\'s {type_name} (type hash {offered_hash}) is not '
+                        f'the ROS 2 Jazzy one ({rihs01}); recording it without a schema (readers '
+                        'will get raw CDR bytes only)')
+            definition, rihs01 = '', offered_hash
         offered = [qos_to_dict(pub.qos_profile) for pub in publishers]
-        type_hash = str(publishers[0].topic_type_hash) if publishers else ''
-        if not type_hash.startswith('RIHS01_'):
-            type_hash = ''
         reliable = all(pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE
                        for pub in publishers)
         latched = all(pub.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
@@ -338,11 +343,11 @@ class RecorderNode(Node):
             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
         if name == self._dte_topic and type_name == 'std_msgs/msg/Float64MultiArray':
             mode = MODE_DTE_BATCH
-        elif bagmod.first_field_is_time(type_name):
+        elif first_field_is_time(type_name):
             mode = MODE_TRUSTED_STAMP if name in self._trusted else MODE_CHECKED_STAMP
         else:
             mode = MODE_SIM_NOW
-        index = self.bag.add_topic(name, type_name, definition, offered, type_hash)
+        index = self.bag.add_topic(name, type_name, definition, offered, rihs01)
         st = TopicState(name, type_name, index, mode)
         st.single_publisher = len(publishers) == 1
         callback = self._make_callback(st)
@@ -618,7 +623,7 @@ class RecorderNode(Node):
         self._release(everything=True)
         self.bag.close()
         self._summary = self.summary()
-        bagmod.write_json(self.bag_path / 'summary.json', self._summary)
+        write_summary(self.bag_path, self._summary)
         s = self._summary
         counts = ', '.join(f'{k} {v["messages"]}' for k, v in s['topics'].items())
         self.get_logger().info(
@@ -677,79 +682,6 @@ def main(args=None):
         rclpy.try_shutdown()
         for s, h in previous.items():
             signal.signal(s, h)
-    return 0
-
-
-# ---------------------------------------------------------------------- recover
-def summarize_bag(bag_dir, dte_topics=(f'/{DTE_BATCH}',)) -> dict:
-    """Counts per topic and dte_batch sequence gaps of a bag, read from its files."""
-    from mcap.reader import make_reader
-    topics = {}
-    for path in bagmod.mcap_files(bag_dir):
-        with open(path, 'rb') as f:
-            reader = make_reader(f)
-            for schema, channel, message in reader.iter_messages():
-                d = topics.setdefault(channel.topic, {
-                    'type': bagmod._ros_type(schema.name if schema else ''),
-                    'messages': 0, 'bytes': 0})
-                d['messages'] += 1
-                d['bytes'] += len(message.data)
-                if channel.topic in dte_topics:
-                    peek = dte_batch_peek(message.data)
-                    if peek is None:
-                        continue
-                    seq = peek[0]
-                    s = d.setdefault('sequence', {'first': seq, 'last': None, 'gaps': 0,
-                                                  'dropped': 0})
-                    if s['last'] is not None and seq > s['last'] + 1:
-                        s['gaps'] += 1
-                        s['dropped'] += seq - s['last'] - 1
-                    s['last'] = seq
-    return topics
-
-
-def recover_main(args=None):
-    """``recover <bag>``: rebuild indexed .mcap files and metadata.yaml after a SIGKILL."""
-    parser = argparse.ArgumentParser(
-        prog='recover', description='Make a bag whose recorder was killed readable again: every '
-        'message of every complete chunk is kept; the chunk being written at the kill is lost.')
-    parser.add_argument('bag', help='bag directory (the one with metadata.yaml / .mcap files)')
-    parser.add_argument('--delete-original', action='store_true',
-                        help='do not keep damaged files as <file>.mcap.truncated')
-    parser.add_argument('--compression', default='zstd', choices=sorted(bagmod.COMPRESSIONS))
-    parser.add_argument('--dte-topic', default=f'/{DTE_BATCH}',
-                        help='topic whose sequence numbers are checked for gaps')
-    ns = parser.parse_args(args if args is not None else sys.argv[1:])
-    try:
-        report = bagmod.recover_bag(ns.bag, keep_original=not ns.delete_original,
-                                    compression=ns.compression)
-    except bagmod.BagError as exc:
-        print(f'recover: {exc}', file=sys.stderr)
-        return 1
-    topics = summarize_bag(ns.bag, (ns.dte_topic,))
-    old = {}
-    summary_path = Path(ns.bag) / 'summary.json'
-    if summary_path.exists():
-        try:
-            old = json.loads(summary_path.read_text())
-        except ValueError:
-            old = {}
-    summary = {
-        'bag': str(Path(ns.bag).resolve()),
-        'closed_cleanly': False,
-        'recovered': report,
-        'message_count': sum(t['messages'] for t in topics.values()),
-        'payload_bytes': sum(t['bytes'] for t in topics.values()),
-        'dropped': sum(t.get('sequence', {}).get('dropped', 0) for t in topics.values()),
-        'topics': topics,
-        'log_time_rule': LOG_TIME_RULE,
-    }
-    if old:
-        summary['summary_before_recovery'] = old
-    bagmod.write_json(summary_path, summary)
-    print(f'recovered {ns.bag}: {summary["message_count"]} messages in '
-          f'{len([f for f in report["files"] if "dropped" not in f.get("action", "")])} file(s); '
-          + ', '.join(f'{k} {v["messages"]}' for k, v in topics.items()))
     return 0
 
 

@@ -1,0 +1,243 @@
+"""BagWriter: one rosbag2 bag directory of MCAP files, written so that a kill loses little.
+
+Durability: the writer never buffers finished chunks in user space. Every completed chunk goes
+to the kernel with ``os.write`` as soon as it is built, so a SIGKILL loses only the chunk that was
+still being filled (bounded by ``chunk_size`` and by how often the owner calls
+:meth:`BagWriter.flush`). :func:`gear_rig_sim.bag.recover.recover_bag` rebuilds indexed files and
+metadata.yaml from what survived.
+
+The writer takes serialized CDR bytes and never looks inside them; the schema text and type hash
+of a topic come from the caller (the recorder takes them from :mod:`.msgdefs`).
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from mcap.writer import Writer
+
+from .layout import (COMPRESSIONS, LIBRARY, MESSAGE_ENCODING, PROFILE, SCHEMA_ENCODING,
+                     BagError, mcap_file_name)
+from .metadata import (FileInfo, TopicInfo, build_metadata, serialized_bag_info,
+                       write_metadata_file)
+from .qos import dump_qos_profiles
+
+MESSAGE_RECORD_OVERHEAD = 1 + 8 + 2 + 4 + 8 + 8   # opcode, length, channel, seq, log, publish
+
+
+class UnbufferedFile:
+    """A write-through file for mcap.Writer: every record batch goes straight to os.write.
+
+    mcap.Writer writes only whole records (a chunk and its message indexes at once), so with
+    no user-space buffer everything it wrote survives a SIGKILL of this process.
+    """
+
+    def __init__(self, path: Path):
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._pos = 0
+
+    def write(self, data) -> int:
+        view = memoryview(data)
+        while view:
+            n = os.write(self._fd, view)
+            view = view[n:]
+            self._pos += n
+        return len(data)
+
+    def tell(self) -> int:
+        return self._pos
+
+    def flush(self):
+        pass
+
+    def fsync(self):
+        os.fsync(self._fd)
+
+    def close(self):
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+
+class BagWriter:
+    """Writes one rosbag2 bag directory of MCAP files.
+
+    ``chunk_size``: uncompressed bytes of messages per chunk. ``max_bag_size``: start a new file
+    once the current one holds this many bytes (0: never; files overshoot by at most one chunk,
+    since a file is cut only between chunks). ``max_bag_duration``: start a new file once the
+    current one spans this many seconds of log time (0: never).
+
+    Log times must be non-decreasing: :meth:`write` refuses anything else (the recorder clamps).
+    """
+
+    def __init__(self, path, *, compression='zstd', chunk_size=1 << 20, max_bag_size=0,
+                 max_bag_duration=0.0, custom_data=None):
+        self.path = Path(path)
+        if compression not in COMPRESSIONS:
+            raise BagError(f'compression {compression!r} is not one of {", ".join(COMPRESSIONS)}')
+        if chunk_size < 1:
+            raise BagError(f'chunk_size {chunk_size} must be >= 1 byte')
+        if max_bag_size < 0 or max_bag_duration < 0:
+            raise BagError('max_bag_size and max_bag_duration must be >= 0 (0: no splitting)')
+        if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
+            raise BagError(f'{self.path} already exists and is not an empty directory; '
+                           'choose another output name')
+        self.path.mkdir(parents=True, exist_ok=True)
+        self.compression = compression
+        self.chunk_size = int(chunk_size)
+        self.max_bag_size = int(max_bag_size)
+        self.max_bag_duration_ns = int(round(max_bag_duration * 1e9))
+        self.custom_data = dict(custom_data or {})
+        self.topics: list[TopicInfo] = []
+        self.files: list[FileInfo] = []
+        self.last_log_time: int | None = None
+        self.chunks_written = 0
+        self._writer: Writer | None = None
+        self._stream: UnbufferedFile | None = None
+        self._channel_ids: dict[int, int] = {}      # topic index -> channel id in this file
+        self._schema_ids: dict[str, int] = {}       # type -> schema id in this file
+        self._pending = 0                           # bytes in the chunk being built
+        self._pending_messages = 0
+        self._closed = False
+        self._open_file()
+
+    # --- files ---
+    def _open_file(self):
+        info = FileInfo(mcap_file_name(self.path, len(self.files)))
+        self._stream = UnbufferedFile(self.path / info.path)
+        # chunk_size is handled here (see write()), so mcap.Writer never cuts a chunk itself.
+        self._writer = Writer(self._stream, chunk_size=1 << 62,
+                              compression=COMPRESSIONS[self.compression])
+        self._writer.start(profile=PROFILE, library=LIBRARY)
+        self._channel_ids = {}
+        self._schema_ids = {}
+        self.files.append(info)
+        for index in range(len(self.topics)):
+            self._register(index)
+
+    def _register(self, index: int):
+        topic = self.topics[index]
+        schema_id = self._schema_ids.get(topic.type)
+        if schema_id is None:
+            if topic.definition:
+                schema_id = self._writer.register_schema(
+                    name=topic.type, encoding=SCHEMA_ENCODING, data=topic.definition.encode())
+            else:
+                schema_id = 0
+            self._schema_ids[topic.type] = schema_id
+        metadata = {'offered_qos_profiles': dump_qos_profiles(topic.qos_profiles),
+                    'topic_type_hash': topic.type_hash}
+        self._channel_ids[index] = self._writer.register_channel(
+            topic=topic.name, message_encoding=MESSAGE_ENCODING, schema_id=schema_id,
+            metadata=metadata)
+
+    def _close_file(self):
+        self._finish_chunk()
+        info = self.files[-1]
+        self._writer.add_metadata('rosbag2',
+                                  {'serialized_metadata': serialized_bag_info(self._metadata())})
+        self._writer.finish()
+        self._stream.fsync()
+        self._stream.close()
+        info.size = (self.path / info.path).stat().st_size
+        self._writer = None
+        self._stream = None
+
+    def split(self):
+        """Close the current file (indexed) and continue in a new one."""
+        self._close_file()
+        self._open_file()
+        self.write_metadata()
+
+    # --- topics and messages ---
+    def add_topic(self, name: str, msg_type: str, definition: str, qos_profiles=(),
+                  type_hash: str = '') -> int:
+        """Register a topic (a channel in every file from now on); returns its index."""
+        if self._closed:
+            raise BagError('bag is closed')
+        for i, t in enumerate(self.topics):
+            if t.name == name:
+                if t.type != msg_type:
+                    raise BagError(f'topic {name} already recorded as {t.type}, not {msg_type}')
+                return i
+        self.topics.append(TopicInfo(name, msg_type, definition, list(qos_profiles), type_hash))
+        index = len(self.topics) - 1
+        self._register(index)
+        return index
+
+    def write(self, topic: int, log_time: int, data, publish_time: int | None = None,
+              sequence: int = 0):
+        """Append one serialized message. ``log_time`` in ns, never below the previous one."""
+        if self.last_log_time is not None and log_time < self.last_log_time:
+            raise BagError(f'log time {log_time} ns is before the previous {self.last_log_time} '
+                           'ns; a bag must be in log-time order')
+        info = self.files[-1]
+        if info.message_count and (
+                (self.max_bag_size and self._stream.tell() >= self.max_bag_size)
+                or (self.max_bag_duration_ns
+                    and log_time - info.start >= self.max_bag_duration_ns)):
+            self.split()
+            info = self.files[-1]
+        self._writer.add_message(self._channel_ids[topic], log_time, data,
+                                 log_time if publish_time is None else publish_time,
+                                 sequence & 0xFFFFFFFF)
+        size = len(data)
+        t = self.topics[topic]
+        t.message_count += 1
+        t.bytes += size
+        if t.first_log_time is None:
+            t.first_log_time = log_time
+        t.last_log_time = log_time
+        info.message_count += 1
+        if info.start is None:
+            info.start = log_time
+        info.end = log_time
+        self.last_log_time = log_time
+        self._pending += size + MESSAGE_RECORD_OVERHEAD
+        self._pending_messages += 1
+        if self._pending >= self.chunk_size:
+            self._finish_chunk()
+
+    def _finish_chunk(self):
+        if self._pending_messages:
+            self._writer.flush()   # compresses the chunk and writes it with its message index
+            self.chunks_written += 1
+        self._pending = 0
+        self._pending_messages = 0
+
+    def flush(self):
+        """Write the chunk being built now (bounds what a SIGKILL can lose)."""
+        if not self._closed:
+            self._finish_chunk()
+
+    @property
+    def pending_messages(self) -> int:
+        return self._pending_messages
+
+    @property
+    def message_count(self) -> int:
+        return sum(t.message_count for t in self.topics)
+
+    @property
+    def bytes_on_disk(self) -> int:
+        done = sum(f.size for f in self.files[:-1])
+        return done + (self._stream.tell() if self._stream else self.files[-1].size)
+
+    # --- metadata ---
+    def _metadata(self) -> dict:
+        return build_metadata(self.topics, self.files, self.custom_data)
+
+    def write_metadata(self):
+        write_metadata_file(self.path, self._metadata())
+
+    def close(self):
+        """Finish the file (chunk, index, summary) and write metadata.yaml. Idempotent."""
+        if self._closed:
+            return
+        self._close_file()
+        self._closed = True
+        self.write_metadata()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed

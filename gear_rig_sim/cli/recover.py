@@ -1,0 +1,62 @@
+"""recover: make a bag whose recorder was killed readable again (no ROS needed).
+
+    ros2 run gear_rig_sim recover <bag> [--delete-original] [--compression zstd|lz4|none]
+
+Rebuilds the damaged .mcap files indexed (:func:`gear_rig_sim.bag.recover.recover_bag`), then
+metadata.yaml, and rewrites summary.json with the recovered counts and the dte_batch sequence
+check (``closed_cleanly: false``; the old summary, if any, kept inside it). Nothing here imports
+rclpy.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..bag.layout import COMPRESSIONS, BagError
+from ..bag.recover import recover_bag
+from ..bag.summary import LOG_TIME_RULE, read_summary, summarize_bag, write_summary
+from ..common.interface import DTE_BATCH
+
+
+def main(argv=None) -> int:
+    """``recover <bag>``: rebuild indexed .mcap files and metadata.yaml after a SIGKILL."""
+    parser = argparse.ArgumentParser(
+        prog='recover', description='Make a bag whose recorder was killed readable again: every '
+        'message of every complete chunk is kept; the chunk being written at the kill is lost.')
+    parser.add_argument('bag', help='bag directory (the one with metadata.yaml / .mcap files)')
+    parser.add_argument('--delete-original', action='store_true',
+                        help='do not keep damaged files as <file>.mcap.truncated')
+    parser.add_argument('--compression', default='zstd', choices=sorted(COMPRESSIONS))
+    parser.add_argument('--dte-topic', default=f'/{DTE_BATCH}',
+                        help='topic whose sequence numbers are checked for gaps')
+    ns = parser.parse_args(argv if argv is not None else sys.argv[1:])
+    try:
+        report = recover_bag(ns.bag, keep_original=not ns.delete_original,
+                             compression=ns.compression)
+    except BagError as exc:
+        print(f'recover: {exc}', file=sys.stderr)
+        return 1
+    topics = summarize_bag(ns.bag, (ns.dte_topic,))
+    old = read_summary(ns.bag)
+    summary = {
+        'bag': str(Path(ns.bag).resolve()),
+        'closed_cleanly': False,
+        'recovered': report,
+        'message_count': sum(t['messages'] for t in topics.values()),
+        'payload_bytes': sum(t['bytes'] for t in topics.values()),
+        'dropped': sum(t.get('sequence', {}).get('dropped', 0) for t in topics.values()),
+        'topics': topics,
+        'log_time_rule': LOG_TIME_RULE,
+    }
+    if old:
+        summary['summary_before_recovery'] = old
+    write_summary(ns.bag, summary)
+    print(f'recovered {ns.bag}: {summary["message_count"]} messages in '
+          f'{len([f for f in report["files"] if "dropped" not in f.get("action", "")])} file(s); '
+          + ', '.join(f'{k} {v["messages"]}' for k, v in topics.items()))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
