@@ -342,6 +342,161 @@ def test_every_published_message_is_in_the_bag_and_decodes_to_what_was_published
     assert json.loads((run.out / 'summary.json').read_text())['message_count'] == s['message_count']
 
 
+def test_schemas_and_hashes_are_the_jazzy_typestore_ones_and_rosbags_anyreader_decodes(sim_bag):
+    from mcap.reader import make_reader
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    run = sim_bag
+    store = get_typestore(Stores.ROS2_JAZZY)
+    [mcap_file] = bagmod.mcap_files(run.out)
+    # nothing else in the bag directory: no temporary file of an atomic write left behind
+    assert sorted(p.name for p in run.out.iterdir()) == sorted(
+        ['metadata.yaml', 'summary.json', mcap_file.name])
+    with open(mcap_file, 'rb') as f:
+        summary = make_reader(f).get_summary()
+    schemas = {s.name: s.data.decode() for s in summary.schemas.values()}
+    assert set(schemas) == {'sensor_msgs/msg/JointState', 'std_msgs/msg/Float64MultiArray',
+                            'rosgraph_msgs/msg/Clock', 'diagnostic_msgs/msg/DiagnosticArray'}
+    for name, text in schemas.items():
+        assert text == store.generate_msgdef(name, ros_version=2)[0], name
+    types = {t: v['type'] for t, v in run.summary['topics'].items()}
+    for channel in summary.channels.values():
+        assert channel.metadata['topic_type_hash'] == store.hash_rihs01(types[channel.topic])
+    m = yaml.safe_load((run.out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    for t in m['topics_with_message_count']:
+        tm = t['topic_metadata']
+        assert tm['type_description_hash'] == store.hash_rihs01(tm['type']), tm['name']
+
+    # rosbags' AnyReader, with the types it builds from the bag's own definitions
+    got = {}
+    with AnyReader([run.out]) as reader:
+        for conn, stamp, raw in reader.messages():
+            got.setdefault(conn.topic, []).append((stamp, reader.deserialize(raw, conn.msgtype)))
+    assert {t: len(v) for t, v in got.items()} == {
+        t: v['messages'] for t, v in run.summary['topics'].items()}
+    for (stamp, msg), pub in zip(got[f'/{I.JOINT_STATES}'], run.got[f'/{I.JOINT_STATES}']):
+        assert stamp == ns(pub.header.stamp) and list(msg.name) == list(pub.name)
+        assert np.array_equal(msg.position, pub.position)
+    for (_, msg), pub in zip(got[f'/{I.DTE_BATCH}'], run.got[f'/{I.DTE_BATCH}']):
+        assert np.array_equal(msg.data, np.asarray(pub.data))
+    assert [ns(msg.clock) for _, msg in got[I.CLOCK]] == [ns(c.clock) for c in run.got[I.CLOCK]]
+    assert any(st.name.startswith('recorder_node') and st.values
+               for _, d in got[I.DIAGNOSTICS] for st in d.status)
+
+
+def test_message_definitions_and_stamp_detection_come_from_the_typestore():
+    from gear_rig_sim.bag import msgdefs
+    text = message_definition('diagnostic_msgs/msg/DiagnosticArray')
+    sep = '=' * 80
+    assert text.startswith('std_msgs/Header header\ndiagnostic_msgs/DiagnosticStatus[] status\n')
+    assert [line for i, line in enumerate(text.splitlines()) if i and
+            text.splitlines()[i - 1] == sep] == [
+        'MSG: std_msgs/Header', 'MSG: builtin_interfaces/Time',
+        'MSG: diagnostic_msgs/DiagnosticStatus', 'MSG: diagnostic_msgs/KeyValue']
+    assert 'byte WARN=1' in text
+    assert message_definition('sensor_msgs/JointState') == message_definition(
+        'sensor_msgs/msg/JointState')
+    expected = {'sensor_msgs/msg/JointState': True, 'rosgraph_msgs/msg/Clock': True,
+                'diagnostic_msgs/msg/DiagnosticArray': True,
+                'std_msgs/msg/Float64MultiArray': False, 'std_msgs/msg/String': False,
+                'no_such_msgs/msg/Thing': False}
+    assert {t: msgdefs.first_field_is_time(t) for t in expected} == expected
+    with pytest.raises(bagmod.BagError, match='no definition for no_such_msgs/msg/Thing'):
+        message_definition('no_such_msgs/msg/Thing')
+    assert msgdefs.type_hash('std_msgs/msg/String').startswith('RIHS01_')
+
+
+def bag_layer_sources():
+    root = Path(__file__).resolve().parents[1] / 'gear_rig_sim'
+    return sorted((root / 'bag').glob('*.py')) + [root / 'cli' / 'recover.py',
+                                                  root / 'cli' / 'replay.py']
+
+
+def test_the_bag_layer_recover_and_replay_import_no_ros_python_package():
+    import ast
+    for path in bag_layer_sources():
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                     [node.module or ''] if isinstance(node, ast.ImportFrom) and not node.level
+                     else [])
+            for name in names:
+                top = name.split('.')[0]
+                assert top != 'rclpy' and not top.endswith(('_msgs', '_interfaces')), \
+                    f'{path.name} imports {name}'
+
+
+def test_recover_and_summarize_bag_run_without_rclpy(tmp_path, ros_env):
+    import shutil
+    w = bagmod.BagWriter(tmp_path / 'live', chunk_size=1 << 20)
+    t = w.add_topic('/joint_states', 'sensor_msgs/msg/JointState',
+                    message_definition('sensor_msgs/msg/JointState'), [qos_dict()])
+    for i in range(500):
+        w.write(t, i * 1_000_000, joint_state_bytes(i))
+        if i % 100 == 99:
+            w.flush()                          # five complete chunks on disk
+    for i in range(500, 520):                  # still in memory at the "kill"
+        w.write(t, i * 1_000_000, joint_state_bytes(i))
+    bag = tmp_path / 'killed'
+    bag.mkdir()
+    shutil.copy(bagmod.mcap_files(tmp_path / 'live')[0], bag / 'killed_0.mcap')  # = a SIGKILL
+    w.close()
+    code = (
+        'import json, sys\n'
+        'from gear_rig_sim.cli.recover import main\n'
+        'from gear_rig_sim.bag import summarize_bag\n'
+        f'rc = main([{str(bag)!r}])\n'
+        f'topics = summarize_bag({str(bag)!r})\n'
+        'ros = sorted(m for m in sys.modules if m.split(".")[0] == "rclpy"\n'
+        '             or m.split(".")[0].endswith(("_msgs", "_interfaces")))\n'
+        'print(json.dumps({"rc": rc, "ros": ros, "topics": topics}))\n')
+    result = subprocess.run([sys.executable, '-c', code], env=ros_env, capture_output=True,
+                            text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    out = json.loads(result.stdout.splitlines()[-1])
+    assert out['rc'] == 0 and out['ros'] == []
+    assert out['topics']['/joint_states']['messages'] == 500
+    s = json.loads((bag / 'summary.json').read_text())
+    assert s['closed_cleanly'] is False and s['message_count'] == 500
+    assert s['log_time_rule'].startswith('log time = sim time')
+    assert bagmod.has_footer(bag / 'killed_0.mcap')
+
+
+def test_a_publisher_type_that_is_not_the_jazzy_one_is_recorded_without_a_schema(
+        rclpy_context, tmp_path, capfd, monkeypatch):
+    import rclpy
+    from mcap.reader import make_reader
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import String
+    from gear_rig_sim.bag import msgdefs
+    from gear_rig_sim.nodes import recorder_node
+    real = msgdefs.type_hash('std_msgs/msg/String')
+    monkeypatch.setattr(recorder_node, 'type_hash', lambda name: 'RIHS01_' + '0' * 64)
+    pub_node = rclpy.create_node('other_distro', context=rclpy_context)
+    pub = pub_node.create_publisher(String, '/x', 10)
+    rec = make_recorder(rclpy_context, tmp_path / 'bag', topics=['/x'], discovery_period=0.1,
+                        diagnostics_period=0.0)
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(pub_node)
+    ex.add_node(rec)
+    assert spin_until(ex, lambda: '/x' in rec.topics and pub_node.count_subscribers('/x') == 1,
+                      TIMEOUT)
+    for i in range(3):
+        pub.publish(String(data=str(i)))
+    assert spin_until(ex, lambda: rec.topics['/x'].count == 3, TIMEOUT)
+    rec.close()
+    assert 'is not the ROS 2 Jazzy one' in capfd.readouterr().err
+    with open(bagmod.mcap_files(tmp_path / 'bag')[0], 'rb') as f:
+        summary = make_reader(f).get_summary()
+    [channel] = summary.channels.values()
+    assert channel.schema_id == 0 and channel.metadata['topic_type_hash'] == real
+    m = yaml.safe_load((tmp_path / 'bag' / 'metadata.yaml').read_text())
+    tm = m['rosbag2_bagfile_information']['topics_with_message_count'][0]['topic_metadata']
+    assert tm['type_description_hash'] == real
+    ex.shutdown()
+    rec.destroy_node()
+    pub_node.destroy_node()
+
+
 def test_unknown_type_missing_topic_and_incompatible_qos_warn_and_recording_goes_on(
         rclpy_context, tmp_path, capfd, monkeypatch):
     import rclpy
