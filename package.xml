@@ -33,10 +33,11 @@
   <exec_depend>python3-matplotlib</exec_depend>
 
   <!-- pip keys: these are rosdep keys resolved with pip (the "*-pip" convention of
-       rosdistro's python.yaml), because mcap, mcap-ros2-support and rerun-sdk have no
-       Debian package. -->
+       rosdistro's python.yaml), because mcap, mcap-ros2-support, rosbags and rerun-sdk have
+       no Debian package. rosbags' typestore gives the recorder its message definitions. -->
   <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-mcap-ros2-support-pip</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-rerun-sdk-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
