@@ -16,4 +16,5 @@ from .recover import recover_bag
 from .summary import summarize_bag
 from .writer import BagWriter
 
-__all__ = ['COMPRESSIONS', 'BagError', 'BagWriter', 'has_footer', 'mcap_files', 'recover_bag', 'summarize_bag']
+__all__ = ['COMPRESSIONS', 'BagError', 'BagWriter', 'has_footer', 'mcap_files', 'recover_bag',
+           'summarize_bag']

@@ -2,10 +2,11 @@
 
 The recorder gets serialized bytes only, so each topic's schema (the ``ros2msg`` text MCAP
 readers decode with) and its RIHS01 type hash come from ``rosbags``' built-in ROS 2 Jazzy type
-store rather than from the installed ``.msg`` files. ``generate_msgdef`` writes the layout rosbag2's
-MCAP plugin writes: the type's fields, then every nested type once, depth first, each after a
-line of 80 ``=`` and ``MSG: pkg/Type``. It leaves out the comments of the ``.msg`` files, and
-names every nested type in full (``std_msgs/MultiArrayLayout``, not ``MultiArrayLayout``).
+store rather than from the installed ``.msg`` files. ``generate_msgdef`` writes the layout
+rosbag2's MCAP plugin writes: the type's fields, then every nested type once, depth first, each
+after a line of 80 ``=`` and ``MSG: pkg/Type``. It leaves out the comments of the ``.msg``
+files, and names every nested type in full (``std_msgs/MultiArrayLayout``, not
+``MultiArrayLayout``).
 
 Nothing here imports rclpy or a ROS message package. The type store is built on first use
 (about 0.1 s), so ``recover`` and ``replay``, which only copy or read schemas, never pay for it.
