@@ -252,3 +252,46 @@ def test_separate_multivalued_bands_are_not_merged():
     s = summarize(rows)
     assert s['multivalued_band_hz'] == [100.0, 500.0]
     assert s['multivalued_bands_hz'] == [[100.0, 100.0], [400.0, 500.0]]
+
+
+def test_a_grid_past_the_point_limit_is_refused_with_its_count(tmp_path, capsys):
+    assert main(['--ratio', '1.0000001', '--out', str(tmp_path / 'x.csv')]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith('batch_sweep: error: ratio: ') and 'more than the limit of 100000' in err
+    assert len(err.splitlines()) == 1 and os.listdir(tmp_path) == []
+
+
+def test_frequencies_are_checked_against_the_sims_range(tmp_path, capsys):
+    assert main(['--f-stop', '1e9', '--out', str(tmp_path / 'x.csv')]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith('batch_sweep: error: f_stop: ') and 'mesh_frequency maximum' in err
+
+
+def test_an_unwritable_output_is_exit_2_with_one_line(tmp_path, capsys):
+    blocker = tmp_path / 'file'
+    blocker.write_text('not a directory')
+    assert main(TINY + ['--out', str(blocker / 'a.csv')]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith('batch_sweep: error: out: ') and len(err.splitlines()) == 1
+
+
+def test_sigint_writes_the_points_it_finished(tmp_path):
+    """A real SIGINT to the console script: the finished points are on disk, exit 130."""
+    import signal
+    import time
+    out = tmp_path / 'long.csv'
+    proc = subprocess.Popen([console_script('batch_sweep'), '--f-start', '1000', '--f-stop',
+                             '5000', '--ratio', '1.001', '--settle-steps', '20000',
+                             '--average-steps', '5000', '--direction', 'up', '--no-analysis',
+                             '--out', str(out)], stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)          # long enough for numba's cached kernel and several points
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, err
+    rows = read_csv(out)
+    assert len(rows) >= 1
+    ref = run_sweep(SweepSpec({}, 1000.0, float(rows[-1]['mesh_frequency_hz']), 1.001, 'up',
+                              20000, 5000))
+    assert_rows_equal(rows, ref)
+    summary = json.loads(out.with_suffix('.json').read_text())
+    assert summary['outcome'] == 'interrupted' and summary['rows'] == len(rows)

@@ -11,7 +11,9 @@ summary (``analysis.summarize``: jumps, the multi-valued band and peaks, plus ev
 ``--case NAME:...`` the files are ``<out-stem>_<NAME>.csv`` and ``.json``.
 
 Exit codes: 0 done; 1 a sweep hit a numerical fault (its rows up to and including the fault row
-are written); 2 bad input (nothing is written).
+are written); 2 bad input or an unwritable output (one line naming it; nothing is written);
+130 interrupted by SIGINT (a single sweep writes the points it finished, marked interrupted in
+the JSON).
 """
 from __future__ import annotations
 
@@ -27,13 +29,13 @@ from typing import Any, Sequence
 
 from ..sweep.summary import format_bands, summarize
 from ..model.params import MODEL_PARAMETERS, BY_NAME, ParameterError, parse_assignment
-from ..common.files import atomic_write, atomic_write_text
+from ..common.files import atomic_write, atomic_write_text, check_writable, os_error_text
 from ..sweep.grid import DIRECTIONS, sweep_plan
 from ..response.figures import write_figures
 from ..response.point import AnalysisSettings, class_counts
 from ..response.sidefile import read_side_file, write_side_file
 from ..sweep.results import columns, summary_text, write_csv
-from ..sweep.runner import SweepSpec, run_many, run_sweep
+from ..sweep.runner import SweepInterrupted, SweepSpec, run_many, run_sweep
 
 PROG = 'batch_sweep'
 DEFAULT_OUT = 'batch_sweep.csv'
@@ -68,7 +70,8 @@ def _epilog() -> str:
         unit = '' if p.unit in ('-', '') else f' [{p.unit}]'
         lines.append(f'  {p.name}{unit} {p.default!r}')
     lines += ['', 'sweep keys for --case: ' + ', '.join(SWEEP_KEYS),
-              '', 'exit status: 0 ok, 1 numerical fault (rows so far written), 2 bad input']
+              '', 'exit status: 0 ok, 1 numerical fault (rows so far written), 2 bad input or an '
+              'unwritable output, 130 interrupted (a single sweep writes the points it finished)']
     return '\n'.join(lines)
 
 
@@ -203,6 +206,11 @@ def _out_paths(out: str, summary: str | None, case: str | None) -> tuple[Path, P
             raise ParameterError(name, f'directory {str(parent)!r} does not exist')
         if p.is_dir():
             raise ParameterError(name, f'{str(p)!r} is a directory')
+        try:
+            check_writable(parent)
+        except OSError as exc:
+            raise ParameterError(name, f'cannot write in {str(parent)!r}: '
+                                 f'{os_error_text(exc)}') from None
     if csv_path.resolve() == json_path.resolve():
         raise ParameterError('summary', 'is the same file as the CSV')
     return csv_path, json_path
@@ -298,8 +306,11 @@ class _Progress:
 
 
 def _write(job: _Job, rows: list[dict], side, argv: Sequence[str], wall: float,
-           figures: bool = False) -> dict:
+           figures: bool = False, interrupted: bool = False) -> dict:
     summary = summarize(rows)
+    summary['outcome'] = 'interrupted' if interrupted else 'done'
+    if interrupted:
+        summary['interrupted_after_points'] = len(rows)
     spec = job.spec
     summary['inputs'] = {
         'case': job.name,
@@ -374,15 +385,25 @@ def main(argv: Sequence[str] | None = None) -> int:
                           f'{min(n_proc or os.cpu_count() or 1, len(jobs))} processes\n')
             results = run_many([j.spec for j in jobs], jobs=n_proc)
         wall = time.monotonic() - t0
+    except SweepInterrupted as exc:          # one sweep: keep the points it finished
+        results, interrupted = [(exc.rows, exc.side)], True
+        wall = time.monotonic() - t0
     except KeyboardInterrupt:
-        err.write(f'\n{PROG}: interrupted; nothing written\n')
+        err.write(f'\n{PROG}: interrupted; no case had finished, nothing written\n')
         return 130
+    else:
+        interrupted = False
 
-    status = 0
+    status = 130 if interrupted else 0
     for job, (rows, side) in zip(jobs, results):
-        summary = _write(job, rows, side, argv, wall, args.figures)
+        try:
+            summary = _write(job, rows, side, argv, wall, args.figures, interrupted)
+        except OSError as exc:
+            err.write(f'{PROG}: error: out: cannot write {job.csv_path} or its companions: '
+                      f'{os_error_text(exc)}\n')
+            return 2
         _report(job, rows, summary, err)
-        if summary['faults']:
+        if summary['faults'] and not interrupted:
             status = 1
     return status
 

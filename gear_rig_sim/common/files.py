@@ -35,3 +35,17 @@ def atomic_write_text(path, text: str) -> None:
         with open(tmp, 'w') as fh:
             fh.write(text)
     atomic_write(path, write)
+
+
+def check_writable(directory) -> None:
+    """Raise OSError unless a file can be created in ``directory`` (tried, not guessed: root
+    passes every permission check, and a read-only mount or a full disk shows only on a write)."""
+    directory = Path(directory) if str(directory) else Path('.')
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix='.write-check-')
+    os.close(fd)
+    os.unlink(tmp)
+
+
+def os_error_text(exc: OSError) -> str:
+    """An OSError as a short reason (``No space left on device``), without the traceback."""
+    return exc.strerror or str(exc)

@@ -15,6 +15,9 @@ import numpy as np
 from ..model.params import BY_NAME, ParameterError
 
 DIRECTIONS = ('up', 'down', 'updown')
+#: The most points a grid may have (per direction) unless the caller raises the limit; a ratio
+#: of 1.0000001 would otherwise plan tens of millions of points.
+MAX_POINTS = 100_000
 
 
 @dataclass(frozen=True)
@@ -40,13 +43,22 @@ DEMO = GridPreset(1200.0, 3400.0, 1.02, 50_000, 10_000)
 STUDY_QUICK = GridPreset(1200.0, 4500.0, 1.05, 5000, 2000)
 
 
-def frequency_grid(f_start: float, f_stop: float, ratio: float) -> np.ndarray:
-    """fm_n = f_start * ratio**n for every n with fm_n <= f_stop (f_start == f_stop: one point)."""
+def frequency_grid(f_start: float, f_stop: float, ratio: float,
+                   max_points: int = MAX_POINTS) -> np.ndarray:
+    """fm_n = f_start * ratio**n for every n with fm_n <= f_stop (f_start == f_stop: one point).
+
+    The frequencies must lie in the sim's own mesh_frequency range, and the grid may have at
+    most ``max_points`` points: a larger one is refused before anything runs, with its count.
+    """
     for name, v in (('f_start', f_start), ('f_stop', f_stop), ('ratio', ratio)):
         if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v)):
             raise ParameterError(name, f'{v!r} is not a finite number')
     if f_start <= 0:
         raise ParameterError('f_start', f'{f_start} must be > 0 Hz')
+    f_max = mesh_frequency_limit()
+    if f_stop > f_max:
+        raise ParameterError('f_stop', f'{f_stop:g} Hz is above the sim\'s mesh_frequency '
+                             f'maximum of {f_max:g} Hz')
     if f_start > f_stop:
         raise ParameterError('f_start', f'{f_start} Hz is above f_stop = {f_stop} Hz')
     if f_start == f_stop:
@@ -54,15 +66,20 @@ def frequency_grid(f_start: float, f_stop: float, ratio: float) -> np.ndarray:
     if not ratio > 1.0:
         raise ParameterError('ratio', f'{ratio} must be > 1')
     n = int(math.floor(math.log(f_stop / f_start) / math.log(ratio) + 1e-9))
+    if n + 1 > max_points:
+        raise ParameterError('ratio', f'{ratio:g} makes {n + 1} points from {f_start:g} to '
+                             f'{f_stop:g} Hz, more than the limit of {max_points} (raise it '
+                             'explicitly if you mean it)')
     grid = f_start * ratio ** np.arange(n + 1)
     return grid[grid <= f_stop * (1 + 1e-12)]
 
 
-def sweep_plan(f_start, f_stop, ratio, direction) -> list[tuple[str, float]]:
+def sweep_plan(f_start, f_stop, ratio, direction, max_points: int = MAX_POINTS
+               ) -> list[tuple[str, float]]:
     """(direction, mesh frequency) of every point, in the order they are run."""
     if direction not in DIRECTIONS:
         raise ParameterError('direction', f'{direction!r} is not one of {", ".join(DIRECTIONS)}')
-    grid = frequency_grid(f_start, f_stop, ratio)
+    grid = frequency_grid(f_start, f_stop, ratio, max_points)
     plan = []
     if direction in ('up', 'updown'):
         plan += [('up', f) for f in grid]

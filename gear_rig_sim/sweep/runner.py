@@ -18,7 +18,7 @@ from ..model.gear_pair import GearPair
 from ..model.rig import NumericalFault, Rig
 from ..response.point import (ANALYSIS_COLUMNS, SIDE_KEYS, AnalysisSettings, analyse_point,
                               empty_side, nan_result)
-from .grid import PAPER, check_windows, sweep_plan
+from .grid import MAX_POINTS, PAPER, check_windows, sweep_plan
 from .results import CSV_COLUMNS
 
 
@@ -33,11 +33,13 @@ class SweepSpec:
     settle_steps: int = PAPER.settle_steps
     average_steps: int = PAPER.average_steps
     label: str = ''
+    max_points: int = MAX_POINTS        # per direction; a larger grid is refused before it runs
     #: order spectra and response class per point (None: the classic columns only)
     analysis: AnalysisSettings | None = None
 
     def plan(self) -> list[tuple[str, float]]:
-        return sweep_plan(self.f_start, self.f_stop, self.ratio, self.direction)
+        return sweep_plan(self.f_start, self.f_stop, self.ratio, self.direction,
+                          self.max_points)
 
     def check(self) -> GearPair:
         """Every setting checked (grid, windows, model values); the validated model."""
@@ -62,6 +64,15 @@ def fault_row(row: dict, reason: str, analysis: bool = False) -> dict:
     return row
 
 
+class SweepInterrupted(KeyboardInterrupt):
+    """A sweep stopped by SIGINT; ``rows`` (and ``side``) hold the points it finished."""
+
+    def __init__(self, rows: list[dict], side: list | None):
+        super().__init__(f'interrupted after {len(rows)} points')
+        self.rows = rows
+        self.side = side
+
+
 def run_sweep(spec: SweepSpec, progress: Callable[[int, int, dict], None] | None = None,
               side: list | None = None) -> list[dict]:
     """Run one sweep and return a row per point (the CSV columns).
@@ -69,14 +80,25 @@ def run_sweep(spec: SweepSpec, progress: Callable[[int, int, dict], None] | None
     With ``spec.analysis`` every row also has the analysis columns, computed on copies of the
     state after the averaging window (the sweep itself is the same bit for bit), and ``side``
     (a list, if given) receives each point's spectrum and Poincare section for the side file.
+    A KeyboardInterrupt becomes :class:`SweepInterrupted`, which carries the finished rows.
     """
+    rows: list[dict] = []
+    try:
+        return _run(spec, progress, side, rows)
+    except KeyboardInterrupt:
+        n = len(rows)
+        if side is not None:
+            del side[n:]
+        raise SweepInterrupted(rows, side) from None
+
+
+def _run(spec, progress, side, rows) -> list[dict]:
     model = spec.check()
     plan = spec.plan()
     rig = Rig(model, plan[0][1])
     teeth = model.values['gear1_teeth']
     analysis = spec.analysis
     window = np.empty(spec.average_steps) if analysis is not None else None
-    rows = []
     for i, (direction, f) in enumerate(plan):
         rig.set_mesh_frequency(f)
         row = point_row(direction, i, f, teeth)
@@ -97,7 +119,7 @@ def run_sweep(spec: SweepSpec, progress: Callable[[int, int, dict], None] | None
             row.update({k: res[k] for k in ANALYSIS_COLUMNS})
             if side is not None:
                 side.append({k: res[k] for k in SIDE_KEYS})
-        rows.append(row)
+        rows.append(row)                # the point is complete only now
         if progress:
             progress(i, len(plan), row)
     return rows
