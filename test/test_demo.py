@@ -1,4 +1,5 @@
 """The README's main job, reduced: three processes, a recorded sweep, consistent outputs."""
+import csv
 import json
 from pathlib import Path
 
@@ -6,7 +7,7 @@ import pytest
 
 from gear_rig_sim.cli import demo
 from gear_rig_sim.sweep.runner import SweepSpec, run_sweep
-from gear_rig_sim.sweep.results import read_csv
+from gear_rig_sim.sweep.results import CSV_COLUMNS, read_csv
 
 
 @pytest.mark.slow
@@ -21,9 +22,12 @@ def test_demo_leaves_a_consistent_run_folder(tmp_path, capsys):
         assert (run / name).is_file(), name
     assert (run / 'odte_vs_fm.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
     rows = read_csv(run / 'sweep.csv')
-    # the golden bytes, written by batch_sweep for this grid before the package was reorganised
+    # the golden bytes, written by batch_sweep for this grid before the package was reorganised:
+    # every classic column is unchanged, and the analysis columns follow them
     golden = Path(__file__).parent / 'golden' / 'golden_demo_test_NC.csv'
-    assert (run / 'sweep.csv').read_bytes() == golden.read_bytes()
+    with open(run / 'sweep.csv', newline='') as fh, open(golden, newline='') as gh:
+        assert [r[:len(CSV_COLUMNS)] for r in csv.reader(fh)] == list(csv.reader(gh))
+    assert (run / 'sweep_spectra.npz').is_file()
     # the ROS sweep is the offline sweep, point for point
     offline = run_sweep(SweepSpec(f_start=2100, f_stop=2400, ratio=1.05, direction='updown',
                                   settle_steps=20000, average_steps=5000))

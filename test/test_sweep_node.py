@@ -19,8 +19,9 @@ from gear_rig_sim.model.metrics import accumulate_samples, from_accumulator, new
 from gear_rig_sim.model.params import ParameterError
 from gear_rig_sim.model.rig import Rig
 from gear_rig_sim.sweep.grid import frequency_grid
-from gear_rig_sim.sweep.results import CSV_COLUMNS, read_csv, write_csv
+from gear_rig_sim.sweep.results import CSV_COLUMNS, CSV_COLUMNS_WITH_ANALYSIS, read_csv, write_csv
 from gear_rig_sim.sweep.runner import SweepSpec, run_sweep
+from gear_rig_sim.response.point import AnalysisSettings
 
 TIMEOUT = 30.0
 #: Across the NC resonance with small windows (48 points, 1.2e6 steps).
@@ -37,9 +38,18 @@ def nc_reference():
     return run_sweep(spec())
 
 
+@pytest.fixture(scope='module')
+def nc_analysed():
+    """The offline sweep with the response analysis, and its side-file arrays."""
+    side = []
+    rows = run_sweep(spec(analysis=AnalysisSettings(poincare_periods=32)), side=side)
+    return rows, side
+
+
 def sweep_params(tmp_path, **kw):
+    """The node's parameters for the NC grid; the analysis is off unless a test turns it on."""
     from rclpy.parameter import Parameter
-    p = {**NC, 'output_dir': str(tmp_path), 'exit_when_done': False, **kw}
+    p = {**NC, 'output_dir': str(tmp_path), 'exit_when_done': False, 'analysis': False, **kw}
     return [Parameter(k, value=v) for k, v in p.items()]
 
 
@@ -86,7 +96,8 @@ def test_cdr_parser_reads_what_rclpy_serializes():
     msg.layout.data_offset = I.DTE_HEADER_SIZE
     msg.data = list(range(I.DTE_HEADER_SIZE + 3))
     h, s = split_dte_batch(serialize_message(msg))
-    assert list(h) == list(range(16)) and list(s) == [16, 17, 18]
+    n = I.DTE_HEADER_SIZE
+    assert list(h) == list(range(n)) and list(s) == [n, n + 1, n + 2]
     with pytest.raises(ValueError):
         float64_multiarray_values(serialize_message(msg)[:40])
 
@@ -126,7 +137,10 @@ def test_tick_plan_makes_the_average_window_one_tick():
 def test_point_layout_constants_follow_the_csv_columns():
     S = I
     assert S.POINT_FIELDS == tuple(c for c in CSV_COLUMNS if c != 'status')
-    assert S.POINT_SIZE == len(S.POINT_FIELDS)
+    assert S.POINT_SIZE == len(S.POINT_FIELDS) + len(S.POINT_ANALYSIS_FIELDS)
+    from gear_rig_sim.response.point import ANALYSIS_COLUMNS
+    assert set(S.POINT_ANALYSIS_FIELDS) == set(ANALYSIS_COLUMNS)
+    assert S.P_AMP_MESH_ORDER_0P5 == len(S.POINT_FIELDS)
     for name, idx in [(n, getattr(S, n)) for n in dir(S) if n.startswith('P_')]:
         assert 0 <= idx < S.POINT_SIZE, name
     assert S.POINT_FIELDS[S.P_ODTE] == 'odte_m'
@@ -164,6 +178,31 @@ def test_points_parameter_gives_a_log_grid(tmp_path):
 
 
 # ---------------------------------------------------------------------------- in process
+def test_the_analysis_through_ros_equals_batch_sweeps(rig, tmp_path, nc_analysed):
+    """With analysis on, the node's CSV (every classic and analysis column), its side file and
+    the class on sweep/point are batch_sweep's, from the state the sim reports per window."""
+    from std_msgs.msg import Float64MultiArray
+    from gear_rig_sim.response.sidefile import read_side_file, write_side_file
+    rows, side = nc_analysed
+    h = rig()
+    points = h.record('/sweep/point', Float64MultiArray)
+    node = run_in_process(h, tmp_path, analysis=True, poincare_periods=32)
+    assert node.outcome == 'done', node.error
+    write_csv(rows, tmp_path / 'offline.csv', CSV_COLUMNS_WITH_ANALYSIS)
+    assert (tmp_path / 'sweep.csv').read_bytes() == (tmp_path / 'offline.csv').read_bytes()
+    assert {r['response_class'] for r in rows} >= {'period-1'}
+    got = read_side_file(tmp_path / 'sweep_spectra.npz')
+    ref = read_side_file(write_side_file(tmp_path / 'offline.npz', rows, side,
+                                         AnalysisSettings(poincare_periods=32), 50, 1e-5))
+    for key in ('spectrum_amplitude_m', 'poincare_dte_m', 'response_class'):
+        assert np.array_equal(got[key], ref[key], equal_nan=got[key].dtype.kind == 'f'), key
+    assert h.spin(lambda: len(points) == len(rows))
+    for arr, row in zip(points, rows):
+        assert arr.data[I.P_AMP_MESH_ORDER_1] == row['amp_mesh_order_1_m']
+        assert arr.data[I.P_POINCARE_PERIOD] == row['poincare_period']
+        assert arr.data[I.P_RESPONSE_CLASS] == I.response_class_code(row['response_class'])
+
+
 def test_sweep_equals_run_sweep_and_topics_csv_and_summary_agree(rig, tmp_path, nc_reference):
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -191,6 +230,7 @@ def test_sweep_equals_run_sweep_and_topics_csv_and_summary_agree(rig, tmp_path, 
         assert arr.data[S.P_DIRECTION] == (1.0 if row['direction'] == 'up' else -1.0)
         for i, col in enumerate(S.POINT_FIELDS[1:], start=1):
             assert arr.data[i] == float(row[col]), col
+        assert all(math.isnan(x) for x in arr.data[len(S.POINT_FIELDS):])   # no analysis
     # stamped with the sim time at the end of each average window (25000 steps a point)
     stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in odte]
     assert stamps == [250_000_000 * (i + 1) for i in range(n)]
@@ -533,7 +573,7 @@ def test_three_processes_sim_sweep_and_client(rclpy_context, procs, tmp_path):
         # the sim playing in real time, as a user leaves it: the sweep pauses it, drops the
         # batches still in flight, and lets it play on afterwards
         procs.start('sim_node', {'clutch_config': 'CB'}, 'sim')
-        sweep = procs.start('sweep_node', {
+        sweep = procs.start('sweep_node', {'analysis': False,
             **grid, 'sim_node': '/sim_node', 'excitation': 'driver',
             'sim_parameters': ['excitation_amplitude=4e-05'], 'output_dir': str(tmp_path),
             'output_name': 'ros', 'autostart': False}, 'sweep', remaps=['__ns:=/rig'])
@@ -567,7 +607,8 @@ def test_a_signal_keeps_the_completed_points(procs, tmp_path, sig):
     grid = dict(f_start=2000.0, f_stop=3200.0, ratio=1.001, direction='up', settle_steps=20000,
                 average_steps=5000)
     procs.start('sim_node', {'paused': True}, 'sim')
-    sweep = procs.start('sweep_node', {**grid, 'output_dir': str(tmp_path)}, 'sweep')
+    sweep = procs.start('sweep_node', {**grid, 'output_dir': str(tmp_path), 'analysis': False},
+                        'sweep')
     csv_path = tmp_path / 'sweep.csv'
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and sweep.poll() is None:

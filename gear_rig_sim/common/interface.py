@@ -70,7 +70,11 @@ H_SUM_THETA1 = 12         # sum over the tick's steps of theta1 [rad]
 H_SUM_THETA2 = 13         # sum over the tick's steps of theta2 [rad]
 H_EPOCH = 14              # number of re-initialisations (reset, clutch_config change)
 H_MESH_FREQUENCY_END = 15  # mesh frequency at the end of the tick [Hz] (differs while ramping)
-DTE_HEADER_SIZE = 16
+H_END_STATE = 16          # 6 values: the kernel state at the end of the tick, [theta1, theta2,
+#                           theta_o [rad], omega1, omega2, omega_o [rad/s]] (vibration angles)
+H_END_CLOCK = 22          # 4 values: the kernel clock there, [mesh phase [cycles], mesh frequency,
+#                           its target [Hz], global step count]
+DTE_HEADER_SIZE = 26
 
 # --- sim control replies (the std_srvs/Trigger message of ~/pause, ~/play, ~/step, ~/reset) ---
 # The message is a JSON object, so that a client reads the outcome and its numbers as data:
@@ -126,10 +130,40 @@ P_CLUTCH_IN_EVENTS = 13
 P_CLUTCH_OUT_EVENTS = 14
 P_GEAR1_DISPLACEMENT = 15           # mean theta1 over the window [rad]
 P_GEAR2_DISPLACEMENT = 16           # mean theta2 over the window [rad]
-POINT_SIZE = 17
+
+
+# then the response analysis of the point (NaN where the sweep runs without analysis)
+P_AMP_MESH_ORDER_0P5 = 17           # single-sided DTE amplitude at 0.5 x fm [m]
+P_AMP_MESH_ORDER_1 = 18             # ... at 1 x fm [m]
+P_AMP_MESH_ORDER_2 = 19             # ... at 2 x fm [m]
+P_AMP_MESH_ORDER_3 = 20             # ... at 3 x fm [m]
+P_POINCARE_PERIOD = 21              # n of a period-n response, 0 where none
+P_RESPONSE_CLASS = 22               # RESPONSE_CLASS_CODES
+P_LYAPUNOV_EXPONENT = 23            # largest Lyapunov exponent [1/s], NaN where not computed
+POINT_ANALYSIS_FIELDS = ('amp_mesh_order_0p5_m', 'amp_mesh_order_1_m', 'amp_mesh_order_2_m',
+                         'amp_mesh_order_3_m', 'poincare_period', 'response_class',
+                         'lyapunov_exponent_per_s')
+POINT_SIZE = 24
+#: response_class as a number on sweep/point: periodic (period-n, n in P_POINCARE_PERIOD)
+RESPONSE_CLASS_CODES = {'undetermined': 0.0, 'periodic': 1.0, 'quasi-periodic': 2.0,
+                        'chaotic': 3.0}
+
+
+def response_class_code(name) -> float:
+    if name is None:
+        return float('nan')
+    if str(name).startswith('period-'):
+        return RESPONSE_CLASS_CODES['periodic']
+    return RESPONSE_CLASS_CODES.get(str(name), float('nan'))
 
 
 def point_values(row: dict) -> list[float]:
     """The ``sweep/point`` data of a result row (direction as +1 up / -1 down)."""
-    return [float(row[k]) if k != 'direction' else (1.0 if row[k] == 'up' else -1.0)
-            for k in POINT_FIELDS]
+    out = [float(row[k]) if k != 'direction' else (1.0 if row[k] == 'up' else -1.0)
+           for k in POINT_FIELDS]
+    for k in POINT_ANALYSIS_FIELDS:
+        if k == 'response_class':
+            out.append(response_class_code(row.get(k)))
+        else:
+            out.append(float(row.get(k, float('nan'))))
+    return out

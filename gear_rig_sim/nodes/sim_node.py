@@ -291,6 +291,9 @@ class SimNode(Node):
         head[I.H_SUM_THETA2] = acc[K.A_SUM_THETA2]
         head[I.H_EPOCH] = self._epoch
         head[I.H_MESH_FREQUENCY_END] = tick.mesh_frequency_end
+        # the state the tick ended in: a client can continue or analyse from it exactly
+        head[I.H_END_STATE:I.H_END_STATE + 6] = self._rig.y
+        head[I.H_END_CLOCK:I.H_END_CLOCK + 4] = self._rig.clock
         msg = Float64MultiArray()
         msg.layout.dim = [MultiArrayDimension(label='dte_m', size=n, stride=n)]
         msg.layout.data_offset = I.DTE_HEADER_SIZE

@@ -14,7 +14,9 @@ from ..common import interface as I
 from ..model.params import MODEL_PARAMETERS, ParameterError
 from ..sweep.run import SweepRun
 from ..sweep.runner import fault_row, point_row as leading_columns
-from ..sweep.stream import BatchStream, Expected, StreamError, point_row
+from ..model.gear_pair import GearPair
+from ..response.point import empty_side
+from ..sweep.stream import BatchStream, Expected, StreamError, analyse_batches, point_row
 from ..sweep.ticks import Call, step_calls, tick_plan
 from .sim_client import SimClient, SweepError
 
@@ -97,6 +99,8 @@ class SweepDriver:
         # everything in one atomic change: a refusal leaves the sim as it was
         await self.set(values, 'before the first point: ', 'the sweep settings')
         run.model_values = await sim.get([p.name for p in MODEL_PARAMETERS])
+        if cfg.analysis is not None:
+            run.model = GearPair.from_values(run.model_values)
         sim.inbox.clear()
         ok, reply = await sim.call('reset')
         if not ok or not isinstance(reply.get('tick'), int) or not isinstance(
@@ -157,7 +161,9 @@ class SweepDriver:
                 last = await self._collect(call, expected, fut, label, send_next)
             except StepFault as exc:
                 row = leading_columns(call.direction, call.point, call.f, run.teeth)
-                self.emit(fault_row(row, str(exc)), call, None)
+                if cfg.analysis is not None:
+                    run.side.append(empty_side())
+                self.emit(fault_row(row, str(exc), cfg.analysis is not None), call, None)
                 raise SweepError(f'{label}numerical fault: {exc}') from None
             if call.last:
                 run.point_walls.append(time.monotonic() - run.point_t0)
@@ -272,5 +278,9 @@ class SweepDriver:
         call, batches = self.run.stash
         self.run.stash = None
         row, end_time = point_row(call.direction, call.point, call.f, self.run.teeth, batches)
+        if self.run.cfg.analysis is not None:
+            cols, side = analyse_batches(self.run.model, batches, self.run.cfg.analysis)
+            row.update(cols)
+            self.run.side.append(side)
         self.emit(row, call, end_time, publish)
 

@@ -65,9 +65,10 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
 
 from ..common import interface as I
-from ..common.files import atomic_write_text
+from ..common.files import atomic_write, atomic_write_text, os_error_text
 from ..model.params import ParameterError
-from ..sweep.results import CsvAppender, summary_text
+from ..response.sidefile import write_side_file
+from ..sweep.results import CsvAppender, columns, summary_text
 from ..sweep.run import EXIT_CODES, SweepRun
 from ..sweep.settings import BY_NAME, PARAMETERS, SweepConfig, make_config
 from .ros_params import check_set, coerce_types, declare_table
@@ -284,10 +285,10 @@ class SweepNode(Node):
         sim.inbox.clear()
         sim.receiving = True
         try:
-            self._csv = CsvAppender(cfg.csv_path)
+            self._csv = CsvAppender(cfg.csv_path, columns(cfg.analysis is not None))
         except OSError as exc:
             self._csv = None
-            log.error(f'output_dir: cannot write {cfg.csv_path}: {exc.strerror or exc}')
+            log.error(f'output_dir: cannot write {cfg.csv_path}: {os_error_text(exc)}')
             self._finish('failed', f'cannot write {cfg.csv_path}: {exc}', restore_ok=False)
             return
         driver = self._driver = SweepDriver(run, sim, self._emit, log)
@@ -389,9 +390,12 @@ class SweepNode(Node):
         text = summary_text(summary)
         try:
             atomic_write_text(cfg.json_path, text)
+            if cfg.analysis is not None and run.model is not None:
+                atomic_write(cfg.side_path, lambda p: write_side_file(
+                    p, run.rows, run.side, cfg.analysis, run.teeth, run.model.dt))
         except OSError as exc:
-            self.get_logger().error(f'output_dir: cannot write {cfg.json_path}: '
-                                    f'{exc.strerror or exc}')
+            self.get_logger().error(f'output_dir: cannot write the summary or the side file '
+                                    f'in {cfg.output_dir}: {os_error_text(exc)}')
         if restore_ok and self.context.ok():
             self._pub_summary.publish(String(data=text))
             self._publish_diagnostics(len(run.rows), len(run.plan))

@@ -13,6 +13,7 @@ import numpy as np
 
 from .settings import SweepConfig
 from .stream import BatchStream
+from ..response.point import class_counts
 from .summary import format_bands, summarize
 from .ticks import tick_plan
 
@@ -38,6 +39,8 @@ class SweepRun:
     t_swept: float | None = None         # wall time the first point started
     sim_ready: bool = False
     point_t0: float = 0.0
+    model: object = None                 # the sim's GearPair, for the analysis
+    side: list = field(default_factory=list)        # analysis side-file arrays per point
 
     @property
     def sim_steps(self) -> int:
@@ -71,6 +74,7 @@ class SweepRun:
                 'model_values': self.model_values,
                 'mode': cfg.mode,
                 'tick_plan': self.ticks(),
+                'analysis': cfg.analysis.as_dict() if cfg.analysis else None,
             },
             'timing': {'wall_time_s': round(now - self.t0, 3),
                        'setup_wall_s': (round(self.t_swept - self.t0, 3)
@@ -81,6 +85,8 @@ class SweepRun:
                        'sim_steps': self.sim_steps,
                        'sim_time_s': self.sim_steps * (dt or 0.0)},
         })
+        if cfg.analysis is not None:
+            out['analysis'] = {'side_file': str(cfg.side_path), 'classes': class_counts(self.rows)}
         return out
 
     def report(self, outcome: str, summary: dict) -> str:

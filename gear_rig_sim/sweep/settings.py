@@ -14,6 +14,7 @@ from typing import Any, Mapping
 
 from ..model.params import (BY_NAME as SIM_PARAMETERS, CLUTCH_CONFIGS, EXCITATIONS, Param,
                             ParameterError, check_values, parse_assignment)
+from ..response.point import AnalysisSettings
 from .grid import DIRECTIONS, PAPER, check_windows, sweep_plan
 from .ticks import MAX_TICK_STEPS
 
@@ -72,6 +73,12 @@ PARAMETERS: tuple[Param, ...] = (
           group='sweep'),
     Param('overwrite', False, '-', 'Replace an existing <output_name>.csv; false refuses to start '
           'a sweep that would overwrite one', group='sweep'),
+    Param('analysis', True, '-', 'Order spectra and the response class of every point (the CSV '
+          'columns after status, and <output_name>_spectra.npz), as batch_sweep computes them; '
+          'false writes the classic columns only', group='sweep'),
+    Param('poincare_periods', AnalysisSettings().poincare_periods, 'periods', 'Forcing periods '
+          'of the Poincare section that classifies each point (with analysis)', 2, 100_000,
+          group='sweep'),
     Param('autostart', True, '-', 'Start the sweep as soon as the node is up', group='sweep'),
     Param('running', False, '-', 'True while a sweep runs. Set it true to start one, false to '
           'stop it (as ~/start and ~/stop); the node sets it itself when a sweep starts and ends',
@@ -106,6 +113,7 @@ class SweepConfig:
     sim_timeout: float = 30.0
     mode: str = 'stepped'
     overwrite: bool = False
+    analysis: AnalysisSettings | None = None
 
     @property
     def csv_path(self) -> Path:
@@ -114,6 +122,11 @@ class SweepConfig:
     @property
     def json_path(self) -> Path:
         return Path(self.output_dir) / f'{self.output_name}.json'
+
+    @property
+    def side_path(self) -> Path:
+        """The analysis side file, named as batch_sweep names it beside its CSV."""
+        return Path(self.output_dir) / f'{self.output_name}_spectra.npz'
 
     def plan(self, teeth: int) -> list[tuple[str, float]]:
         """The points in mesh frequency; rpm speeds are converted with the sim's gear1_teeth."""
@@ -192,4 +205,6 @@ def make_config(values: Mapping[str, Any], namespace: str = '/') -> SweepConfig:
                        average_steps=v['average_steps'], sim_values=sim_values,
                        sim_parameters=texts, output_dir=out_dir, output_name=out_name,
                        mode=v['mode'], point_timeout=v['point_timeout'],
-                       sim_timeout=v['sim_timeout'], overwrite=v['overwrite'])
+                       sim_timeout=v['sim_timeout'], overwrite=v['overwrite'],
+                       analysis=(AnalysisSettings(poincare_periods=v['poincare_periods'])
+                                 if v['analysis'] else None))

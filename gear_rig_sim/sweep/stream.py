@@ -21,7 +21,9 @@ import numpy as np
 
 from ..common import interface as I
 from ..model import kernel as K
+from ..model.gear_pair import GearPair
 from ..model.metrics import accumulate_samples, from_accumulator
+from ..response.point import ANALYSIS_COLUMNS, SIDE_KEYS, AnalysisSettings, analyse_point
 from .runner import point_row as leading_columns
 
 
@@ -135,3 +137,17 @@ def point_row(direction: str, index: int, f: float, teeth: int, batches) -> tupl
     row.update(stats)
     row['status'] = 'ok'
     return row, float(h[I.H_FIRST_TIME] + (s.size - 1) * h[I.H_DT])
+
+
+def analyse_batches(model: GearPair, batches, settings: AnalysisSettings) -> tuple[dict, dict]:
+    """The analysis columns and side-file arrays of a point, from its window's batches.
+
+    The last batch's header carries the state the window ended in (``H_END_STATE``,
+    ``H_END_CLOCK``); the analysis runs on copies of it with the window's samples, exactly as
+    ``run_sweep`` runs it on its own state, so the columns are the same bit for bit.
+    """
+    h = batches[-1][0]
+    y = np.array(h[I.H_END_STATE:I.H_END_STATE + 6], dtype=float)
+    clock = np.array(h[I.H_END_CLOCK:I.H_END_CLOCK + 4], dtype=float)
+    res = analyse_point(model, y, clock, np.asarray(window_samples(batches)), settings)
+    return {k: res[k] for k in ANALYSIS_COLUMNS}, {k: res[k] for k in SIDE_KEYS}
