@@ -1,5 +1,29 @@
-"""Small helpers shared by the ROS tests (import with ``from helpers import spin_until``)."""
+"""The one home of the helpers the ROS tests share (``from helpers import spin_until``).
+
+* :func:`installed_executable`: what ``ros2 run gear_rig_sim <exe>`` runs;
+* :func:`run_executable`: run one to completion and return (exit code, stderr lines);
+* :func:`spin_until`: spin an executor until a condition holds (never a fixed sleep);
+* :class:`RigHarness`: a sim node and others on one executor, with a recording client.
+"""
+import subprocess
 import time
+from pathlib import Path
+
+
+def installed_executable(exe):
+    """What `ros2 run gear_rig_sim <exe>` runs: <prefix>/lib/gear_rig_sim/<exe>, found through
+    the ament index as ros2cli finds it."""
+    from ament_index_python.packages import get_package_prefix
+    path = Path(get_package_prefix('gear_rig_sim')) / 'lib' / 'gear_rig_sim' / exe
+    assert path.is_file(), f'{path} missing: run `make build`'
+    return path
+
+
+def run_executable(exe, args, env, timeout=60.0, cwd=None):
+    """Run an installed executable to its end: (exit code, its stderr as lines)."""
+    done = subprocess.run([str(installed_executable(exe)), *args], env=env, cwd=cwd,
+                          capture_output=True, text=True, timeout=timeout)
+    return done.returncode, [line for line in done.stderr.splitlines() if line.strip()]
 
 
 def spin_until(executor, predicate, timeout):

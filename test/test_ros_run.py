@@ -1,30 +1,11 @@
-"""Cross-process test of the installed sim_node, started the way `ros2 run` starts it.
-
-Skipped until gear_rig_sim/sim_node.py exists.
-"""
-import importlib.util
+"""Cross-process test of the installed sim_node, started the way `ros2 run` starts it."""
 import signal
 import subprocess
-from pathlib import Path
 
-import pytest
-
-from helpers import spin_until
+from helpers import installed_executable, spin_until
 
 NODE_NAME = 'rig_under_test'
 TIMEOUT = 10.0
-
-pytestmark = pytest.mark.skipif(
-    not importlib.util.find_spec('gear_rig_sim.nodes.sim_node'), reason='sim_node not written yet')
-
-
-def installed_executable(exe):
-    """What `ros2 run gear_rig_sim <exe>` runs: <prefix>/lib/gear_rig_sim/<exe>."""
-    from ament_index_python.packages import get_package_prefix
-
-    path = Path(get_package_prefix('gear_rig_sim')) / 'lib' / 'gear_rig_sim' / exe
-    assert path.is_file(), f'{path} missing: run `make build`'
-    return path
 
 
 def test_parameter_override_is_visible_to_another_process(rclpy_context, ros_env, tmp_path):

@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 import yaml
 
-from helpers import spin_until
-from test_ros_run import installed_executable
+from helpers import installed_executable, spin_until
 
 from gear_rig_sim.common import interface as I
 

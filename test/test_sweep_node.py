@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from helpers import RigHarness, spin_until
+from helpers import RigHarness, installed_executable, spin_until
 
 from gear_rig_sim.common import interface as I
 from gear_rig_sim.model import GearPair
@@ -482,13 +482,6 @@ def test_a_vanished_sim_and_a_point_timeout_name_the_point(rig, tmp_path):
 
 
 # ---------------------------------------------------------------------------- processes
-def installed_executable(exe):
-    from ament_index_python.packages import get_package_prefix
-    path = Path(get_package_prefix('gear_rig_sim')) / 'lib' / 'gear_rig_sim' / exe
-    assert path.is_file(), f'{path} missing: run `make build`'
-    return path
-
-
 def ros_args(params: dict, remaps=()) -> list:
     out = ['--ros-args']
     for r in remaps:

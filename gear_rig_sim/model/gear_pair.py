@@ -277,6 +277,23 @@ def check_stability(v: Mapping[str, Any]) -> None:
             f'({f_max:.0f} Hz at peak mesh stiffness); it needs dt <= {limit:.3g} s')
 
 
+#: Fewer integration steps than this per mesh period resolve the stiffness wave too coarsely to
+#: trust (the rectangular wave's harmonics need several steps each); it is allowed, with a warning.
+MIN_STEPS_PER_MESH_PERIOD = 10
+
+
+def coarse_step_warning(mesh_frequency: float, dt: float) -> str | None:
+    """A warning when ``dt`` is too long for the mesh period at ``mesh_frequency``, else None."""
+    if mesh_frequency <= 0:
+        return None
+    steps = 1.0 / (mesh_frequency * dt)
+    if steps >= MIN_STEPS_PER_MESH_PERIOD:
+        return None
+    return (f'mesh_frequency {mesh_frequency:g} Hz with dt {dt:g} s is {steps:.3g} steps per mesh '
+            f'period (fewer than {MIN_STEPS_PER_MESH_PERIOD}): the stiffness wave is not '
+            'resolved, so the results are not to be trusted; lower dt')
+
+
 def validate(values: Mapping[str, Any]) -> dict[str, Any]:
     """Check a complete or partial set of model values, merged over the defaults.
 

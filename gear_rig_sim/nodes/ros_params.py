@@ -17,7 +17,7 @@ from __future__ import annotations
 from typing import Any, Iterable, Mapping
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.exceptions import ParameterUninitializedException
+from rclpy.exceptions import ParameterNotDeclaredException, ParameterUninitializedException
 from rclpy.parameter import Parameter
 
 from ..model.params import Param, ParameterError, describe
@@ -118,3 +118,21 @@ def check_set(table: Mapping[str, Param], params: list[Parameter]) -> dict[str, 
     Names outside the table (rclpy's own) are left to rclpy. Raises :class:`ParameterError`.
     """
     return {p.name: table[p.name].check(p.value) for p in params if p.name in table}
+
+
+class UnknownParameter(ParameterNotDeclaredException):
+    """A set names a parameter the node does not have; the reason names it."""
+
+    def __init__(self, names: list[str], node: str):
+        Exception.__init__(self, f'{", ".join(names)}: unknown parameter of {node}')
+
+
+class NamesUnknownParameters:
+    """Mixed into a node before ``Node``: a set of an undeclared name is refused with a reason
+    that names it (rclpy's own check consumes its generator first and reports ``[]``)."""
+
+    def _check_undeclared_parameters(self, parameter_list):
+        unknown = [p.name for p in parameter_list if p.name not in self._parameters]
+        if unknown and not self._allow_undeclared_parameters:
+            raise UnknownParameter(unknown, self.get_fully_qualified_name())
+        super()._check_undeclared_parameters(parameter_list)

@@ -107,6 +107,9 @@ class SimClient:
     def _check_present(self, point: str) -> None:
         if not self.ready:
             return
+        if self.sub.get_publisher_count() > 1:
+            raise SweepError(f'{point}{self.sub.get_publisher_count()} publishers on {self.topic}: '
+                             f'two sim nodes share the name {self.name}?')
         if self.present():
             self._vanished_since = None
             return

@@ -33,9 +33,9 @@ from ..common import interface as I
 from ..model import kernel as K
 from ..model.gear_pair import GearPair, pack
 from ..model.metrics import new_accumulator
-from ..model.gear_pair import validate
+from ..model.gear_pair import coarse_step_warning, validate
 from ..model.params import BY_NAME, PARAMETERS, ParameterError
-from .ros_params import check_set, coerce_types, declare_table
+from .ros_params import NamesUnknownParameters, check_set, coerce_types, declare_table
 from .startup import run_node
 from ..model.rig import NumericalFault, Rig
 
@@ -44,6 +44,8 @@ from ..model.rig import NumericalFault, Rig
 FAST_SLICE_S = 0.005
 #: At real time, at most this many overdue ticks are caught up in one callback.
 MAX_CATCH_UP = 10
+#: Wall period of the check for another node of the same name on the graph [s].
+NAME_CHECK_S = 2.0
 
 def check_node_values(values: dict) -> None:
     """Combinations the node adds to the model's own checks."""
@@ -57,7 +59,7 @@ def stamp(ns: int) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-class SimNode(Node):
+class SimNode(NamesUnknownParameters, Node):
     """The rig: fixed-tick stepping, topics, live parameters, sim time, sim control, diagnostics."""
 
     def __init__(self, **kwargs):
@@ -109,9 +111,14 @@ class SimNode(Node):
 
         self._tick_timer = None
         self._diag_timer = None
+        self._name_clash = ''
         self._schedule()
         self._schedule_diagnostics()
+        # a second node of this name (two sims launched alike) would interleave its batches
+        # with ours on the same topics: watch the graph for it
+        self._clash_timer = self.create_timer(NAME_CHECK_S, self._check_name_clash)
         self._publish_clock()
+        self._warn_coarse_step()
         self.get_logger().info(
             f'rig ready: {values["clutch_config"]}, excitation {values["excitation"]}, '
             f'fm {values["mesh_frequency"]:g} Hz, tick {self.tick_seconds * 1e3:g} ms, '
@@ -144,6 +151,9 @@ class SimNode(Node):
         proposed = dict(self._values)
         try:
             changed = check_set(BY_NAME, params)
+            if self._fault and changed.get('paused') is False:
+                raise ParameterError('paused', 'the rig is stopped by a numerical fault; call '
+                                     '~/reset first')
             proposed.update(changed)
             if set(changed) - {'mesh_frequency', 'speed_ramp_rate', 'paused', 'step_ticks',
                                'real_time_factor', 'diagnostics_period',
@@ -191,6 +201,22 @@ class SimNode(Node):
         self._applied_revision = self._revision
         self.get_logger().info(f'revision {self._revision} ({", ".join(sorted(pending))}) '
                                f'in effect from tick {self._last_change_tick}')
+        if {'mesh_frequency', 'dt'} & pending:
+            self._warn_coarse_step()
+
+    def _warn_coarse_step(self) -> None:
+        text = coarse_step_warning(self._values['mesh_frequency'], self._values['dt'])
+        if text:
+            self.get_logger().warning(text)
+
+    def _check_name_clash(self) -> None:
+        me = (self.get_name(), self.get_namespace())
+        n = sum(1 for name_ns in self.get_node_names_and_namespaces() if name_ns == me)
+        clash = (f'{n - 1} other node(s) named {self.get_fully_qualified_name()} on the graph: '
+                 'their topics and services mix with this one\'s') if n > 1 else ''
+        if clash and not self._name_clash:
+            self.get_logger().warning(clash)
+        self._name_clash = clash
 
     def _reinitialise(self, reason: str) -> None:
         """Static equilibrium at phase 0, at the current mesh frequency; sim time runs on."""
@@ -392,9 +418,11 @@ class SimNode(Node):
         name = self.get_fully_qualified_name()
         st = self.state_name()
         sim = DiagnosticStatus(
-            level=DiagnosticStatus.ERROR if self._fault else DiagnosticStatus.OK,
+            level=(DiagnosticStatus.ERROR if self._fault else
+                   DiagnosticStatus.WARN if self._name_clash else DiagnosticStatus.OK),
             name=f'{name}: simulation', hardware_id=hw,
-            message=f'fault: {self._fault}' if self._fault else st,
+            message=(f'fault: {self._fault}' if self._fault else
+                     f'{st}; {self._name_clash}' if self._name_clash else st),
             values=kv([('state', st), ('sim_time_s', f'{self._sim_ns * 1e-9:.6f}'),
                        ('tick', self._tick), ('steps', self._steps),
                        ('tick_length_s', f'{self.tick_seconds:g}'),
@@ -422,17 +450,22 @@ class SimNode(Node):
                        ('separation_fraction_window', f'{w["separated"] / steps:.4g}'),
                        ('backside_contact_fraction_window', f'{w["backside"] / steps:.4g}'),
                        ('dte_m', f'{self._obs[K.O_DTE]:.6e}')]))
+        # only the clutches the configuration has: an NC rig reports none engaged or not
+        present = [(side, events, flag) for side, events, flag, here in (
+            ('in', w['in_events'], K.O_CLUTCH_IN_ENGAGED, self._model.clutch_in),
+            ('out', w['out_events'], K.O_CLUTCH_OUT_ENGAGED, self._model.clutch_out)) if here]
         clutches = DiagnosticStatus(
             level=DiagnosticStatus.OK, name=f'{name}: clutches', hardware_id=hw,
-            message=f'{int(w["in_events"] + w["out_events"])} slip events in window',
-            values=kv([('clutch_in_slip_events_window', int(w['in_events'])),
-                       ('clutch_out_slip_events_window', int(w['out_events'])),
-                       ('clutch_in_engaged', bool(self._obs[K.O_CLUTCH_IN_ENGAGED])),
-                       ('clutch_out_engaged', bool(self._obs[K.O_CLUTCH_OUT_ENGAGED]))]))
+            message=(f'{int(sum(e for _, e, _ in present))} slip events in window' if present
+                     else 'no one-way clutch (NC)'),
+            values=kv([(f'clutch_{s}_slip_events_window', int(e)) for s, e, _ in present]
+                      + [(f'clutch_{s}_engaged', bool(self._obs[f])) for s, _, f in present]))
+        coarse = coarse_step_warning(fm, v['dt'])
         numerics = DiagnosticStatus(
-            level=DiagnosticStatus.ERROR if self._fault else DiagnosticStatus.OK,
+            level=(DiagnosticStatus.ERROR if self._fault else
+                   DiagnosticStatus.WARN if coarse else DiagnosticStatus.OK),
             name=f'{name}: numerical health', hardware_id=hw,
-            message=self._fault or 'finite and within limits',
+            message=self._fault or coarse or 'finite and within limits',
             values=kv([('fault', self._fault or ''), ('integrator', v['integrator']),
                        ('dt_s', f'{v["dt"]:g}')]))
         arr = DiagnosticArray()

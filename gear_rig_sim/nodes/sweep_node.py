@@ -71,7 +71,7 @@ from ..response.sidefile import write_side_file
 from ..sweep.results import CsvAppender, columns, summary_text
 from ..sweep.run import EXIT_CODES, SweepRun
 from ..sweep.settings import BY_NAME, PARAMETERS, SweepConfig, make_config
-from .ros_params import check_set, coerce_types, declare_table
+from .ros_params import NamesUnknownParameters, check_set, coerce_types, declare_table
 from .sim_client import Shutdown, SimClient, SweepError, SweepStopped
 from .startup import run_node
 from .sweep_driver import SweepDriver
@@ -90,7 +90,7 @@ def point_message(row: dict) -> Float64MultiArray:
     return msg
 
 
-class SweepNode(Node):
+class SweepNode(NamesUnknownParameters, Node):
     """Runs sweeps on a sim node; see the module docstring."""
 
     def __init__(self, **kwargs):

@@ -1,0 +1,194 @@
+"""Every route into sim_node and sweep_node refuses bad input with exit 2 and one line.
+
+The routes are ``-p``, ``--params-file`` and a live parameter set. The installed executables are
+started the way ``ros2 run`` starts them; each bad input must give exit 2 and exactly one line
+on stderr naming the parameter (or the file) and the reason, never a traceback.
+"""
+import os
+import stat
+
+import pytest
+
+from helpers import RigHarness, run_executable
+
+SWEEP = ['sweep_node', '--ros-args', '-p', 'sim_timeout:=0.5']
+
+
+@pytest.mark.parametrize('args,name', [
+    (['-p', 'ratio:=0.5'], 'ratio'),
+    (['-p', 'average_steps:=0'], 'average_steps'),
+    (['-p', 'f_start:=nan'], 'f_start'),
+    (['-p', 'excitation_amplitude:=0.5'], 'excitation_amplitude'),
+    (['-p', 'f_strat:=2000.0'], 'f_strat'),
+    (['-p', 'ratio:=1.0000001'], 'ratio'),
+    (['-p', 'f_stop:=1e9'], 'f_stop'),
+    (['-p', 'direction:=sideways'], 'direction'),
+])
+def test_sweep_node_refuses_a_bad_p_value_naming_it(ros_env, tmp_path, args, name):
+    rc, err = run_executable('sweep_node', ['--ros-args', *args, '-p',
+                                            f'output_dir:={tmp_path}'], ros_env)
+    assert rc == 2 and len(err) == 1, err
+    assert err[0].startswith(f'sweep_node: error: {name}: '), err
+    assert os.listdir(tmp_path) == []
+
+
+def _yaml(tmp_path, text, name='params.yaml'):
+    path = tmp_path / name
+    path.write_text(text)
+    return str(path)
+
+
+@pytest.mark.parametrize('exe', ['sim_node', 'sweep_node'])
+@pytest.mark.parametrize('case,words', [
+    ('missing', 'No such file'),
+    ('malformed', 'not valid YAML'),
+    ('wrong key', 'has no section for'),
+    ('typo', 'unknown parameter'),
+    ('not a number', 'expected a number'),
+])
+def test_a_bad_params_file_is_exit_2_with_one_line(ros_env, tmp_path, exe, case, words):
+    param = {'sim_node': 'mesh_frequency', 'sweep_node': 'f_start'}[exe]
+    text = {'missing': None,
+            'malformed': f'{exe}:\n  ros__parameters:\n    {param}: [1, 2\n',
+            'wrong key': f'{exe[:-1]}:\n  ros__parameters:\n    {param}: 2000.0\n',
+            'typo': f'{exe}:\n  ros__parameters:\n    {param}x: 2000.0\n',
+            'not a number': f'{exe}:\n  ros__parameters:\n    {param}: "abc"\n'}[case]
+    path = str(tmp_path / 'absent.yaml') if text is None else _yaml(tmp_path, text)
+    rc, err = run_executable(exe, ['--ros-args', '--params-file', path], ros_env)
+    assert rc == 2 and len(err) == 1, err
+    assert err[0].startswith(f'{exe}: error: ') and words in err[0], err
+    if case in ('typo', 'not a number'):
+        assert param in err[0]
+    else:
+        assert path in err[0]
+
+
+def test_a_p_value_that_is_not_yaml_is_exit_2(ros_env):
+    rc, err = run_executable('sim_node', ['--ros-args', '-p', 'backlash:=[1,'], ros_env)
+    assert rc == 2 and len(err) == 1 and err[0].startswith('sim_node: error: -p backlash: ')
+
+
+def test_a_float_for_an_integer_parameter_reads_back_as_an_integer(rclpy_context):
+    from rclpy.parameter import Parameter
+    h = RigHarness(rclpy_context, {'paused': True, 'gear1_teeth': 60.0})
+    try:
+        assert h.sim.get_parameter('gear1_teeth').type_ == Parameter.Type.INTEGER
+        assert h.sim.get_parameter('gear1_teeth').value == 60
+        r = h.sim.set_parameters([Parameter('gear1_teeth', value=40.0)])[0]
+        assert r.successful, r.reason
+        assert h.sim.get_parameter('gear1_teeth').type_ == Parameter.Type.INTEGER
+        assert not h.sim.set_parameters([Parameter('gear1_teeth', value=40.5)])[0].successful
+    finally:
+        h.close()
+
+
+def test_a_set_of_an_unknown_name_is_refused_naming_it(rclpy_context):
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    h = RigHarness(rclpy_context, {'paused': True})
+    try:
+        client = AsyncParameterClient(h.client, '/sim_node')
+        assert h.spin(client.services_are_ready)
+        fut = client.set_parameters([Parameter('mesh_frequncy', value=2000.0)])
+        assert h.spin(fut.done)
+        r = fut.result().results[0]
+        assert not r.successful and r.reason.startswith('mesh_frequncy: unknown parameter'), r
+        fut = client.set_parameters_atomically([Parameter('mesh_frequncy', value=2000.0)])
+        assert h.spin(fut.done)
+        assert 'mesh_frequncy' in fut.result().result.reason
+    finally:
+        h.close()
+
+
+def test_playing_is_refused_while_faulted_and_the_state_is_kept(rclpy_context):
+    from rclpy.parameter import Parameter
+    from gear_rig_sim.common import interface as I
+    h = RigHarness(rclpy_context, {'paused': True, 'fault_dte_limit': 1e-9})
+    try:
+        r = h.call('/sim_node/step')
+        assert not r.success and I.read_sim_reply(r.message)['status'] == I.REPLY_FAULT
+        y = h.sim.rig.y.copy()
+        r = h.sim.set_parameters([Parameter('paused', value=False)])[0]
+        assert not r.successful and r.reason.startswith('paused: ') and '~/reset' in r.reason
+        assert h.sim.get_parameter('paused').value is True
+        assert (h.sim.rig.y == y).all() and h.sim.fault
+        play = h.call('/sim_node/play')
+        assert not play.success and I.read_sim_reply(play.message)['status'] == I.REPLY_FAULT
+    finally:
+        h.close()
+
+
+def _diag(h, words):
+    from diagnostic_msgs.msg import DiagnosticArray
+    got = h.record('/diagnostics', DiagnosticArray)
+    assert h.spin(lambda: any(words in s.name for m in got for s in m.status), 10.0)
+    return [s for m in got for s in m.status if words in s.name][-1]
+
+
+def test_an_nc_rig_reports_no_clutch_and_a_coarse_step_warns(rclpy_context):
+    from diagnostic_msgs.msg import DiagnosticStatus
+    h = RigHarness(rclpy_context, {'paused': True, 'diagnostics_period': 0.1,
+                                   'mesh_frequency': 1e6})
+    try:
+        clutches = _diag(h, 'clutches')
+        assert {kv.key for kv in clutches.values} == set()     # NC: no clutch to be engaged
+        assert clutches.message == 'no one-way clutch (NC)'
+        numerics = _diag(h, 'numerical health')
+        assert numerics.level == DiagnosticStatus.WARN and 'steps per mesh period' in \
+            numerics.message
+    finally:
+        h.close()
+    h = RigHarness(rclpy_context, {'paused': True, 'diagnostics_period': 0.1,
+                                   'clutch_config': 'CO'})
+    try:
+        keys = {kv.key for kv in _diag(h, 'clutches').values}
+        assert keys == {'clutch_out_engaged', 'clutch_out_slip_events_window'}
+    finally:
+        h.close()
+
+
+def test_two_sims_of_one_name_are_reported(rclpy_context):
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from gear_rig_sim.nodes.sim_node import SimNode
+    from diagnostic_msgs.msg import DiagnosticArray
+    h = RigHarness(rclpy_context, {'paused': True, 'diagnostics_period': 0.2})
+    try:
+        got = h.record('/diagnostics', DiagnosticArray)
+        h.add(SimNode(context=rclpy_context))
+
+        def warned():
+            return [s for m in got for s in m.status if s.name.endswith('simulation')
+                    and s.level == DiagnosticStatus.WARN]
+        assert h.spin(warned, 10.0)
+        assert 'other node(s) named /sim_node' in warned()[-1].message
+    finally:
+        h.close()
+
+
+def test_result_files_follow_the_umask(tmp_path):
+    from gear_rig_sim.common.files import atomic_write_text
+    old = os.umask(0o022)
+    try:
+        atomic_write_text(tmp_path / 'x.json', '{}')
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / 'x.json').stat().st_mode) == 0o644
+
+
+def test_a_sweep_refuses_two_sims_of_one_name(rclpy_context, tmp_path):
+    from rclpy.parameter import Parameter
+    from gear_rig_sim.nodes.sim_node import SimNode
+    from gear_rig_sim.nodes.sweep_node import SweepNode
+    h = RigHarness(rclpy_context, {'paused': True})
+    try:
+        h.add(SimNode(context=rclpy_context))
+        node = h.add(SweepNode(context=rclpy_context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in dict(
+                f_start=2000.0, f_stop=3000.0, ratio=1.1, settle_steps=20000,
+                average_steps=5000, output_dir=str(tmp_path), exit_when_done=False,
+                analysis=False).items()]))
+        assert h.spin(lambda: node.state not in ('idle', 'running'), 30.0)
+        assert node.outcome == 'failed' and 'two sim nodes share the name /sim_node' in \
+            node.error, node.error
+    finally:
+        h.close()
