@@ -107,9 +107,10 @@ class SimClient:
     def _check_present(self, point: str) -> None:
         if not self.ready:
             return
-        if self.sub.get_publisher_count() > 1:
-            raise SweepError(f'{point}{self.sub.get_publisher_count()} publishers on {self.topic}: '
-                             f'two sim nodes share the name {self.name}?')
+        publishers = self.sub.get_publisher_count()
+        if publishers > 1:
+            raise SweepError(f'{point}{publishers} publishers on {self.topic}: two sim nodes '
+                             f'share the name {self.name}?')
         if self.present():
             self._vanished_since = None
             return

@@ -2,42 +2,39 @@
 
 The node holds no physics: it advances :class:`gear_rig_sim.model.rig.Rig` (the compiled core)
 in fixed ticks of ``steps_per_tick`` integration steps, paced against the wall clock at
-``real_time_factor`` (0 runs as fast as the machine allows), and publishes what the core observes.
+``real_time_factor`` (0 runs as fast as the machine allows), and publishes what the core
+observes (the messages are built in ``sim_messages.py``).
 Parameter changes are validated by the model's own table, then take effect at the next tick
 boundary; the tick that first ran with them carries the new revision in its ``dte_batch`` header.
-Topics, the ``dte_batch`` layout and the services are listed in :mod:`gear_rig_sim.common.interface`.
+Topics, the ``dte_batch`` layout and the services are listed in
+:mod:`gear_rig_sim.common.interface`.
 """
 from __future__ import annotations
 
-import array
 import sys
 import time
 
 import numpy as np
-import rclpy
-from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from ..common import interface as I
 from ..model import kernel as K
-from ..model.gear_pair import GearPair, pack
+from ..model.gear_pair import GearPair, coarse_step_warning, pack, validate
 from ..model.metrics import new_accumulator
-from ..model.gear_pair import coarse_step_warning, validate
 from ..model.params import BY_NAME, PARAMETERS, ParameterError
-from .ros_params import NamesUnknownParameters, check_set, coerce_types, declare_table
-from .startup import run_node
 from ..model.rig import NumericalFault, Rig
+from .ros_params import NamesUnknownParameters, check_set, coerce_types, declare_table
+from .sim_messages import (SimStatus, diagnostics_message, dte_batch_message, stamp,
+                           state_messages)
+from .startup import run_node
 
 #: In fast mode one timer callback runs ticks for at most this long, so services and parameter
 #: sets are served between slices.
@@ -47,6 +44,7 @@ MAX_CATCH_UP = 10
 #: Wall period of the check for another node of the same name on the graph [s].
 NAME_CHECK_S = 2.0
 
+
 def check_node_values(values: dict) -> None:
     """Combinations the node adds to the model's own checks."""
     dt_ns = values['dt'] * 1e9
@@ -55,12 +53,9 @@ def check_node_values(values: dict) -> None:
                              'so that /clock advances exactly')
 
 
-def stamp(ns: int) -> Time:
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
 class SimNode(NamesUnknownParameters, Node):
-    """The rig: fixed-tick stepping, topics, live parameters, sim time, sim control, diagnostics."""
+    """The rig: fixed-tick stepping, topics, live parameters, sim time, sim control and
+    diagnostics."""
 
     def __init__(self, **kwargs):
         super().__init__('sim_node', **kwargs)
@@ -299,84 +294,20 @@ class SimNode(NamesUnknownParameters, Node):
 
     # ------------------------------------------------------------------ publishing
     def _publish_batch(self, first_step, first_ns, tick, acc):
-        n = tick.steps
-        head = np.empty(I.DTE_HEADER_SIZE)
-        head[I.H_SEQUENCE] = self._tick
-        head[I.H_FIRST_STEP] = first_step
-        head[I.H_FIRST_TIME] = first_ns * 1e-9
-        head[I.H_DT] = self._values['dt']
-        head[I.H_MESH_FREQUENCY] = tick.mesh_frequency_start
-        head[I.H_REVISION] = self._applied_revision
-        head[I.H_DTE_BEFORE] = tick.dte_before
-        head[I.H_HALF_BACKLASH] = self._model.half_backlash
-        head[I.H_CLUTCH_IN_DISENGAGED] = acc[K.A_IN_DISENGAGED]
-        head[I.H_CLUTCH_OUT_DISENGAGED] = acc[K.A_OUT_DISENGAGED]
-        head[I.H_CLUTCH_IN_EVENTS] = acc[K.A_IN_EVENTS]
-        head[I.H_CLUTCH_OUT_EVENTS] = acc[K.A_OUT_EVENTS]
-        head[I.H_SUM_THETA1] = acc[K.A_SUM_THETA1]
-        head[I.H_SUM_THETA2] = acc[K.A_SUM_THETA2]
-        head[I.H_EPOCH] = self._epoch
-        head[I.H_MESH_FREQUENCY_END] = tick.mesh_frequency_end
-        # the state the tick ended in: a client can continue or analyse from it exactly
-        head[I.H_END_STATE:I.H_END_STATE + 6] = self._rig.y
-        head[I.H_END_CLOCK:I.H_END_CLOCK + 4] = self._rig.clock
-        msg = Float64MultiArray()
-        msg.layout.dim = [MultiArrayDimension(label='dte_m', size=n, stride=n)]
-        msg.layout.data_offset = I.DTE_HEADER_SIZE
-        data = array.array('d')
-        data.frombytes(head.tobytes())
-        data.frombytes(self._dte[:n].tobytes())
-        msg.data = data
-        self._pub_dte.publish(msg)
+        self._pub_dte.publish(dte_batch_message(
+            sequence=self._tick, first_step=first_step, first_ns=first_ns,
+            dt=self._values['dt'], tick=tick, revision=self._applied_revision,
+            half_backlash=self._model.half_backlash, acc=acc, epoch=self._epoch,
+            rig=self._rig, dte=self._dte[:tick.steps]))
 
     def _publish_states(self) -> None:
         self._states_tick = self._tick
-        o = self._obs
-        K.observe(self._rig.y, self._rig.clock, self._model.p, o)
-        now = stamp(self._sim_ns)
-        js = JointState()
-        js.header.stamp = now
-        js.name = list(I.JOINT_NAMES)
-        js.position = [o[K.O_THETA_I], o[K.O_THETA1], o[K.O_THETA2], o[K.O_THETA_O]]
-        js.velocity = [o[K.O_OMEGA_I], o[K.O_OMEGA1], o[K.O_OMEGA2], o[K.O_OMEGA_O]]
-        r2f = self._model.values['gear2_base_radius'] * o[K.O_MESH_FORCE]
-        js.effort = [o[K.O_DRIVER_TORQUE],
-                     self._model.values['gear1_base_radius'] * o[K.O_MESH_FORCE],
-                     r2f, o[K.O_LOAD_TORQUE]]
-        self._pub_joints.publish(js)
-        mesh = JointState()
-        mesh.header.stamp = now
-        mesh.name = list(I.MESH_NAMES)
-        touching = o[K.O_CONTACT] != 0.0
-        mesh.position = [o[K.O_DTE], o[K.O_MESH_DEFLECTION]]
-        mesh.velocity = [o[K.O_DTE_RATE], o[K.O_DTE_RATE] if touching else 0.0]
-        mesh.effort = [o[K.O_MESH_FORCE], o[K.O_MESH_STIFFNESS] * o[K.O_MESH_DEFLECTION]]
+        K.observe(self._rig.y, self._rig.clock, self._model.p, self._obs)
+        joints, mesh, clutch, engaged = state_messages(self._obs, self._model, self._sim_ns)
+        self._pub_joints.publish(joints)
         self._pub_mesh.publish(mesh)
-        names, windup, slip, torque, engaged = [], [], [], [], []
-        if self._model.clutch_in:
-            names.append('clutch_in')
-            windup.append(o[K.O_CLUTCH_IN_WINDUP])
-            slip.append(o[K.O_OMEGA_I] - o[K.O_OMEGA1])
-            torque.append(o[K.O_CLUTCH_IN_TORQUE])
-            engaged.append(o[K.O_CLUTCH_IN_ENGAGED])
-        if self._model.clutch_out:
-            names.append('clutch_out')
-            windup.append(o[K.O_CLUTCH_OUT_WINDUP])
-            slip.append(o[K.O_OMEGA2] - o[K.O_OMEGA_O])
-            torque.append(o[K.O_CLUTCH_OUT_TORQUE])
-            engaged.append(o[K.O_CLUTCH_OUT_ENGAGED])
-        cs = JointState()
-        cs.header.stamp = now
-        cs.name = names
-        cs.position = windup
-        cs.velocity = slip
-        cs.effort = torque
-        self._pub_clutch.publish(cs)
-        ce = JointState()
-        ce.header.stamp = now
-        ce.name = list(names)
-        ce.position = engaged
-        self._pub_engaged.publish(ce)
+        self._pub_clutch.publish(clutch)
+        self._pub_engaged.publish(engaged)
 
     def _publish_clock(self) -> None:
         self._pub_clock.publish(Clock(clock=stamp(self._sim_ns)))
@@ -403,75 +334,16 @@ class SimNode(NamesUnknownParameters, Node):
     def _publish_diagnostics(self) -> None:
         w, self._window = self._window, self._new_window()
         wall = max(time.monotonic() - w['wall'], 1e-9)
-        achieved = (self._sim_ns - w['sim_ns']) * 1e-9 / wall
-        steps = max(w['steps'], 1)
-        v = self._values
         K.observe(self._rig.y, self._rig.clock, self._model.p, self._obs)
-        contact = {1.0: 'in contact', 0.0: 'separated', -1.0: 'back-side contact'}[
-            float(self._obs[K.O_CONTACT])]
-        fm = self._rig.clock[K.C_FM]
-
-        def kv(pairs):
-            return [KeyValue(key=k, value=str(x)) for k, x in pairs]
-
-        hw = 'gear_rig_sim'
-        name = self.get_fully_qualified_name()
-        st = self.state_name()
-        sim = DiagnosticStatus(
-            level=(DiagnosticStatus.ERROR if self._fault else
-                   DiagnosticStatus.WARN if self._name_clash else DiagnosticStatus.OK),
-            name=f'{name}: simulation', hardware_id=hw,
-            message=(f'fault: {self._fault}' if self._fault else
-                     f'{st}; {self._name_clash}' if self._name_clash else st),
-            values=kv([('state', st), ('sim_time_s', f'{self._sim_ns * 1e-9:.6f}'),
-                       ('tick', self._tick), ('steps', self._steps),
-                       ('tick_length_s', f'{self.tick_seconds:g}'),
-                       ('parameter_revision', self._revision),
-                       ('last_change_tick', self._last_change_tick), ('epoch', self._epoch),
-                       ('last_reinit', self._reinit_reason),
-                       ('mesh_frequency_hz', f'{fm:.6g}'),
-                       ('mesh_frequency_target_hz', f'{self._rig.clock[K.C_FM_TARGET]:.6g}'),
-                       ('shaft_speed_rpm', f'{60 * fm / v["gear1_teeth"]:.6g}'),
-                       ('clutch_config', v['clutch_config']),
-                       ('excitation', v['excitation'])]))
-        timing_warn = self._values['real_time_factor'] > 0 and w['overruns'] > 0
-        timing = DiagnosticStatus(
-            level=DiagnosticStatus.WARN if timing_warn else DiagnosticStatus.OK,
-            name=f'{name}: timing', hardware_id=hw,
-            message=f'{w["overruns"]} tick overruns' if timing_warn else 'on time',
-            values=kv([('real_time_factor_target', v['real_time_factor']),
-                       ('real_time_factor_achieved', f'{achieved:.4g}'),
-                       ('ticks_in_window', w['ticks']),
-                       ('tick_overruns_window', w['overruns']),
-                       ('tick_overruns_total', self._overruns)]))
-        mesh = DiagnosticStatus(
-            level=DiagnosticStatus.OK, name=f'{name}: mesh', hardware_id=hw, message=contact,
-            values=kv([('contact_regime', contact),
-                       ('separation_fraction_window', f'{w["separated"] / steps:.4g}'),
-                       ('backside_contact_fraction_window', f'{w["backside"] / steps:.4g}'),
-                       ('dte_m', f'{self._obs[K.O_DTE]:.6e}')]))
-        # only the clutches the configuration has: an NC rig reports none engaged or not
-        present = [(side, events, flag) for side, events, flag, here in (
-            ('in', w['in_events'], K.O_CLUTCH_IN_ENGAGED, self._model.clutch_in),
-            ('out', w['out_events'], K.O_CLUTCH_OUT_ENGAGED, self._model.clutch_out)) if here]
-        clutches = DiagnosticStatus(
-            level=DiagnosticStatus.OK, name=f'{name}: clutches', hardware_id=hw,
-            message=(f'{int(sum(e for _, e, _ in present))} slip events in window' if present
-                     else 'no one-way clutch (NC)'),
-            values=kv([(f'clutch_{s}_slip_events_window', int(e)) for s, e, _ in present]
-                      + [(f'clutch_{s}_engaged', bool(self._obs[f])) for s, _, f in present]))
-        coarse = coarse_step_warning(fm, v['dt'])
-        numerics = DiagnosticStatus(
-            level=(DiagnosticStatus.ERROR if self._fault else
-                   DiagnosticStatus.WARN if coarse else DiagnosticStatus.OK),
-            name=f'{name}: numerical health', hardware_id=hw,
-            message=self._fault or coarse or 'finite and within limits',
-            values=kv([('fault', self._fault or ''), ('integrator', v['integrator']),
-                       ('dt_s', f'{v["dt"]:g}')]))
-        arr = DiagnosticArray()
-        arr.header.stamp = stamp(self._sim_ns)
-        arr.status = [sim, timing, mesh, clutches, numerics]
-        self._pub_diag.publish(arr)
+        self._pub_diag.publish(diagnostics_message(SimStatus(
+            name=self.get_fully_qualified_name(), state=self.state_name(), fault=self._fault,
+            name_clash=self._name_clash, sim_ns=self._sim_ns, tick=self._tick,
+            steps=self._steps, tick_seconds=self.tick_seconds, revision=self._revision,
+            last_change_tick=self._last_change_tick, epoch=self._epoch,
+            reinit_reason=self._reinit_reason, clock=self._rig.clock, values=self._values,
+            obs=self._obs, model=self._model, window=w,
+            achieved_rtf=(self._sim_ns - w['sim_ns']) * 1e-9 / wall,
+            overruns_total=self._overruns)))
 
     # ------------------------------------------------------------------ sim control
     def _set_paused(self, paused: bool) -> SetParametersResult:

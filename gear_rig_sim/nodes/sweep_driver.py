@@ -283,4 +283,3 @@ class SweepDriver:
             row.update(cols)
             self.run.side.append(side)
         self.emit(row, call, end_time, publish)
-
