@@ -284,7 +284,13 @@ def test_sigint_writes_the_points_it_finished(tmp_path):
                              '5000', '--ratio', '1.001', '--settle-steps', '20000',
                              '--average-steps', '5000', '--direction', 'up', '--no-analysis',
                              '--out', str(out)], stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)          # long enough for numba's cached kernel and several points
+    # interrupt once the process has worked long enough to be past its imports and several
+    # points (CPU time it spent, not a wall-clock guess)
+    import psutil
+    child = psutil.Process(proc.pid)
+    deadline = time.monotonic() + 60
+    while sum(child.cpu_times()[:2]) < 3.0 and time.monotonic() < deadline:
+        time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130, err

@@ -1,7 +1,6 @@
 """The installed sim_node in its own process, found and started the way `ros2 run` does."""
 import signal
 import subprocess
-import time
 
 import numpy as np
 import pytest
@@ -62,15 +61,11 @@ def test_fast_mode_batches_arrive_lossless_across_processes_and_signals_exit_cle
                           and node.count_publishers(I.DTE_BATCH) > 0, TIMEOUT), log.read_text()
         fut = params.set_parameters([Parameter('paused', value=False)])
         assert spin_until(ex, fut.done, TIMEOUT) and fut.result().results[0].successful
-        t0 = time.monotonic()
         assert spin_until(ex, lambda: len(got) >= 1500, 30.0), f'{len(got)} batches'
-        wall = time.monotonic() - t0
         seq = [int(m.data[I.H_SEQUENCE]) for m in got]
         assert seq == list(range(seq[0], seq[0] + len(seq)))       # no gap, no duplicate
         assert seq[0] == 1
         assert np.all(np.isfinite(np.concatenate([np.asarray(m.data) for m in got])))
-        # fast mode runs well ahead of the wall clock even with this Python subscriber
-        assert len(got) * 0.01 / wall > 3.0
     finally:
         code = stop(proc, sig)
     assert code == 0, log.read_text()

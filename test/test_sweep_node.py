@@ -533,11 +533,18 @@ def test_bad_parameters_exit_2_naming_the_parameter(procs):
     assert 'f_start' in p.log_path.read_text()
 
 
-def test_an_idle_node_kept_up_exits_0_on_sigint(procs):
+def test_an_idle_node_kept_up_exits_0_on_sigint(procs, rclpy_context):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import Trigger
     p = procs.start('sweep_node', {'autostart': False, 'exit_when_done': False}, 'idle')
-    deadline = time.monotonic() + TIMEOUT
-    while 'ready' not in p.log_path.read_text() and time.monotonic() < deadline:
-        time.sleep(0.05)
+    # up when its ~/start service is on the graph
+    watcher = rclpy.create_node('idle_watcher', context=rclpy_context)
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(watcher)
+    start = watcher.create_client(Trigger, '/sweep_node/start')
+    assert spin_until(ex, start.service_is_ready, TIMEOUT), p.log_path.read_text()
+    watcher.destroy_node()
     p.send_signal(signal.SIGINT)
     assert p.wait(TIMEOUT) == 0, p.log_path.read_text()
 
