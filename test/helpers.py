@@ -94,8 +94,52 @@ class RigHarness:
     def spin(self, predicate, timeout=None):
         return spin_until(self.ex, predicate, self.timeout if timeout is None else timeout)
 
+    def watch_sim(self):
+        """Record every topic of the sim (``self.got[topic]``) and wait until its parameter
+        services, sim control services and dte_batch are on the graph."""
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.parameter_client import AsyncParameterClient
+        from rclpy.qos import QoSProfile
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+        from std_srvs.srv import Trigger
+        from gear_rig_sim.common import interface as I
+        types = {I.DTE_BATCH: Float64MultiArray, I.CLOCK: Clock, I.DIAGNOSTICS: DiagnosticArray}
+        for topic in (I.JOINT_STATES, I.MESH_STATE, I.CLUTCH_STATES, I.CLUTCH_ENGAGED,
+                      I.DTE_BATCH, I.CLOCK, I.DIAGNOSTICS):
+            self.record(topic, types.get(topic, JointState), QoSProfile(depth=5000))
+        self.params = AsyncParameterClient(self.client, 'sim_node')
+        clients = [self.client.create_client(Trigger, f'/sim_node/{n}')
+                   for n in ('pause', 'play', 'step', 'reset')]
+        assert self.spin(lambda: self.params.services_are_ready()
+                         and all(c.service_is_ready() for c in clients)
+                         and self.client.count_publishers(I.DTE_BATCH) > 0)
+        return self
+
+    def set(self, **values):
+        """Set sim parameters through its SetParameters service; the results."""
+        from rclpy.parameter import Parameter
+        fut = self.params.set_parameters([Parameter(k, value=v) for k, v in values.items()])
+        assert self.spin(fut.done), 'set_parameters got no answer'
+        return fut.result().results
+
+    def step(self, ticks):
+        """Step ``ticks`` ticks through ~/step and wait until all their batches arrived."""
+        from gear_rig_sim.common import interface as I
+        assert self.set(step_ticks=ticks)[0].successful
+        before = len(self.got[I.DTE_BATCH])
+        r = self.call('step')
+        assert r.success, r.message
+        assert self.spin(lambda: len(self.got[I.DTE_BATCH]) >= before + ticks)
+        self.spin(lambda: False, 0.05)            # drain the other topics
+        return self.got[I.DTE_BATCH][before:]
+
     def call(self, service, srv_type=None, request=None, timeout=None):
-        """Call ``service`` from the client node and return the response (None on timeout)."""
+        """Call ``service`` (a sim control service by its short name, e.g. ``'step'``, or a
+        full name) from the client node and return the response (None on timeout)."""
+        if not service.startswith('/'):
+            service = f'/sim_node/{service}'
         if srv_type is None:
             from std_srvs.srv import Trigger as srv_type
         cli = self.client.create_client(srv_type, service)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from helpers import spin_until
+from helpers import RigHarness, spin_until
 from reference_model import dte_stats
 
 from gear_rig_sim.common import interface as I
@@ -16,70 +16,9 @@ from gear_rig_sim.model.rig import Rig
 TIMEOUT = 10.0
 
 
-class Probe:
-    """A sim node and a client node on one executor, recording what the client receives."""
-
-    def __init__(self, context, overrides):
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.parameter import Parameter
-        from rclpy.parameter_client import AsyncParameterClient
-        from rclpy.qos import QoSProfile
-        from rosgraph_msgs.msg import Clock
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64MultiArray
-        from std_srvs.srv import Trigger
-        import rclpy
-
-        from gear_rig_sim.nodes.sim_node import SimNode
-        params = [Parameter(k, value=v) for k, v in overrides.items()]
-        self.sim = SimNode(context=context, parameter_overrides=params)
-        self.client = rclpy.create_node('probe', context=context)
-        self.ex = SingleThreadedExecutor(context=context)
-        self.ex.add_node(self.sim)
-        self.ex.add_node(self.client)
-        self.got = {t: [] for t in (I.JOINT_STATES, I.MESH_STATE, I.CLUTCH_STATES,
-                                    I.CLUTCH_ENGAGED, I.DTE_BATCH, I.CLOCK, I.DIAGNOSTICS)}
-        types = {I.DTE_BATCH: Float64MultiArray, I.CLOCK: Clock, I.DIAGNOSTICS: DiagnosticArray}
-        for topic, bucket in self.got.items():
-            self.client.create_subscription(types.get(topic, JointState), topic,
-                                            bucket.append, QoSProfile(depth=5000))
-        self.params = AsyncParameterClient(self.client, 'sim_node')
-        self.srv = {n: self.client.create_client(Trigger, f'/sim_node/{n}')
-                    for n in ('pause', 'play', 'step', 'reset')}
-        assert self.spin(lambda: self.params.services_are_ready()
-                         and all(c.service_is_ready() for c in self.srv.values())
-                         and self.client.count_publishers(I.DTE_BATCH) > 0)
-
-    def spin(self, predicate, timeout=TIMEOUT):
-        return spin_until(self.ex, predicate, timeout)
-
-    def call(self, name):
-        from std_srvs.srv import Trigger
-        fut = self.srv[name].call_async(Trigger.Request())
-        assert self.spin(fut.done), f'~/{name} got no answer'
-        return fut.result()
-
-    def set(self, **values):
-        from rclpy.parameter import Parameter
-        fut = self.params.set_parameters([Parameter(k, value=v) for k, v in values.items()])
-        assert self.spin(fut.done), 'set_parameters got no answer'
-        return fut.result().results
-
-    def step(self, ticks):
-        """Step ``ticks`` ticks and wait until all their batches arrived."""
-        assert self.set(step_ticks=ticks)[0].successful
-        before = len(self.got[I.DTE_BATCH])
-        r = self.call('step')
-        assert r.success, r.message
-        assert self.spin(lambda: len(self.got[I.DTE_BATCH]) >= before + ticks)
-        self.spin(lambda: False, 0.05)            # drain the other topics
-        return self.got[I.DTE_BATCH][before:]
-
-    def close(self):
-        self.ex.shutdown()
-        self.sim.destroy_node()
-        self.client.destroy_node()
+def Probe(context, overrides):
+    """A sim node and a client on one executor, recording every sim topic."""
+    return RigHarness(context, overrides, timeout=TIMEOUT).watch_sim()
 
 
 @pytest.fixture
