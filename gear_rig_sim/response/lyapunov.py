@@ -24,7 +24,7 @@ from numba import njit
 
 from ..model import kernel as K
 from ..model.gear_pair import GearPair
-from .poincare import forcing_period, reduced_into, reduced_size, steps_per_period
+from .poincare import reduced_into, reduced_size, strobe_copy
 
 
 @njit(cache=True)
@@ -95,14 +95,7 @@ def largest_lyapunov(model: GearPair, y: np.ndarray, clock: np.ndarray, periods:
     scale); ``eps`` is the perturbation in those units (1e-7 of the orbit's range: far above
     rounding, far below the orbit, so the growth is the linearised one).
     """
-    fm = float(clock[K.C_FM])
-    period = forcing_period(model, fm)
-    n = steps_per_period(period, model.dt, min_steps_per_period)
-    p = model.p.copy()
-    p[K.P_DT] = period / n
-    ya = np.array(y, dtype=float)
-    cc = np.array(clock, dtype=float)
-    cc[K.C_FM_TARGET] = cc[K.C_FM]
+    period, n, p, ya, cc = strobe_copy(model, y, clock, min_steps_per_period)
     rng = np.random.default_rng(seed)
     # a random direction with every state component at its own scale, so none dominates
     ang = float(np.max(scale[~_velocity_mask(model)])) / model.values['gear1_base_radius']

@@ -178,6 +178,20 @@ def align_to_forcing_phase(model: GearPair, y: np.ndarray, clock: np.ndarray,
     return status == K.STATUS_OK
 
 
+def strobe_copy(model: GearPair, y: np.ndarray, clock: np.ndarray, min_steps_per_period: int = 1):
+    """What a run strobed once per forcing period needs: ``(T, N, p, y, clock)``, with N steps
+    of T/N in the copy ``p`` of the kernel vector, and copies of the state and clock whose speed
+    target is pinned to the current fm (a ramp in progress does not carry into the copy)."""
+    period = forcing_period(model, float(clock[K.C_FM]))
+    n = steps_per_period(period, model.dt, min_steps_per_period)
+    p = model.p.copy()
+    p[K.P_DT] = period / n
+    yc = np.array(y, dtype=float)
+    cc = np.array(clock, dtype=float)
+    cc[K.C_FM_TARGET] = cc[K.C_FM]
+    return period, n, p, yc, cc
+
+
 def poincare_section(model: GearPair, y: np.ndarray, clock: np.ndarray, periods: int,
                      min_steps_per_period: int = 1, align: bool = True) -> Section:
     """Run ``periods`` forcing periods on copies of ``y`` and ``clock`` (never mutated).
@@ -186,14 +200,7 @@ def poincare_section(model: GearPair, y: np.ndarray, clock: np.ndarray, periods:
     the section's phase is the same at every point. The copy's speed target is pinned to its
     current fm, so a ramp in progress does not carry into the section.
     """
-    fm = float(clock[K.C_FM])
-    period = forcing_period(model, fm)
-    n = steps_per_period(period, model.dt, min_steps_per_period)
-    p = model.p.copy()
-    p[K.P_DT] = period / n
-    yc = np.array(y, dtype=float)
-    cc = np.array(clock, dtype=float)
-    cc[K.C_FM_TARGET] = cc[K.C_FM]
+    period, n, p, yc, cc = strobe_copy(model, y, clock, min_steps_per_period)
     points = np.full((periods + 1, reduced_size(model)), np.nan)
     dte = np.empty(periods * n)
     if align and not align_to_forcing_phase(model, yc, cc, min_steps_per_period):
