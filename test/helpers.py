@@ -9,6 +9,10 @@ import subprocess
 import time
 from pathlib import Path
 
+#: the repository root, and the golden CSVs written before the package was reorganised
+REPO = Path(__file__).resolve().parents[1]
+GOLDEN = REPO / 'test' / 'golden'
+
 
 def installed_executable(exe):
     """What `ros2 run gear_rig_sim <exe>` runs: <prefix>/lib/gear_rig_sim/<exe>, found through

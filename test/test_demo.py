@@ -5,6 +5,8 @@ from pathlib import Path
 
 import pytest
 
+from helpers import GOLDEN
+
 from gear_rig_sim.cli import demo
 from gear_rig_sim.sweep.runner import SweepSpec, run_sweep
 from gear_rig_sim.sweep.results import CSV_COLUMNS, read_csv
@@ -24,7 +26,7 @@ def test_demo_leaves_a_consistent_run_folder(tmp_path, capsys):
     rows = read_csv(run / 'sweep.csv')
     # the golden bytes, written by batch_sweep for this grid before the package was reorganised:
     # every classic column is unchanged, and the analysis columns follow them
-    golden = Path(__file__).parent / 'golden' / 'golden_demo_test_NC.csv'
+    golden = GOLDEN / 'golden_demo_test_NC.csv'
     with open(run / 'sweep.csv', newline='') as fh, open(golden, newline='') as gh:
         assert [r[:len(CSV_COLUMNS)] for r in csv.reader(fh)] == list(csv.reader(gh))
     assert (run / 'sweep_spectra.npz').is_file()

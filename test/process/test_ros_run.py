@@ -2,6 +2,8 @@
 import signal
 import subprocess
 
+import pytest
+
 from helpers import installed_executable, spin_until
 
 NODE_NAME = 'rig_under_test'

@@ -1,71 +1,9 @@
-"""Every route into sim_node and sweep_node refuses bad input with exit 2 and one line.
-
-The routes are ``-p``, ``--params-file`` and a live parameter set. The installed executables are
-started the way ``ros2 run`` starts them; each bad input must give exit 2 and exactly one line
-on stderr naming the parameter (or the file) and the reason, never a traceback.
+"""The nodes' edges in process: live sets of unknown names and wrong types, a faulted rig, an NC
+rig's diagnostics, a step too coarse for the mesh, two sims of one name.
 """
-import os
-import stat
-
-import pytest
-
-from helpers import RigHarness, run_executable
-
-SWEEP = ['sweep_node', '--ros-args', '-p', 'sim_timeout:=0.5']
 
 
-@pytest.mark.parametrize('args,name', [
-    (['-p', 'ratio:=0.5'], 'ratio'),
-    (['-p', 'average_steps:=0'], 'average_steps'),
-    (['-p', 'f_start:=nan'], 'f_start'),
-    (['-p', 'excitation_amplitude:=0.5'], 'excitation_amplitude'),
-    (['-p', 'f_strat:=2000.0'], 'f_strat'),
-    (['-p', 'ratio:=1.0000001'], 'ratio'),
-    (['-p', 'f_stop:=1e9'], 'f_stop'),
-    (['-p', 'direction:=sideways'], 'direction'),
-])
-def test_sweep_node_refuses_a_bad_p_value_naming_it(ros_env, tmp_path, args, name):
-    rc, err = run_executable('sweep_node', ['--ros-args', *args, '-p',
-                                            f'output_dir:={tmp_path}'], ros_env)
-    assert rc == 2 and len(err) == 1, err
-    assert err[0].startswith(f'sweep_node: error: {name}: '), err
-    assert os.listdir(tmp_path) == []
-
-
-def _yaml(tmp_path, text, name='params.yaml'):
-    path = tmp_path / name
-    path.write_text(text)
-    return str(path)
-
-
-@pytest.mark.parametrize('exe', ['sim_node', 'sweep_node'])
-@pytest.mark.parametrize('case,words', [
-    ('missing', 'No such file'),
-    ('malformed', 'not valid YAML'),
-    ('wrong key', 'has no section for'),
-    ('typo', 'unknown parameter'),
-    ('not a number', 'expected a number'),
-])
-def test_a_bad_params_file_is_exit_2_with_one_line(ros_env, tmp_path, exe, case, words):
-    param = {'sim_node': 'mesh_frequency', 'sweep_node': 'f_start'}[exe]
-    text = {'missing': None,
-            'malformed': f'{exe}:\n  ros__parameters:\n    {param}: [1, 2\n',
-            'wrong key': f'{exe[:-1]}:\n  ros__parameters:\n    {param}: 2000.0\n',
-            'typo': f'{exe}:\n  ros__parameters:\n    {param}x: 2000.0\n',
-            'not a number': f'{exe}:\n  ros__parameters:\n    {param}: "abc"\n'}[case]
-    path = str(tmp_path / 'absent.yaml') if text is None else _yaml(tmp_path, text)
-    rc, err = run_executable(exe, ['--ros-args', '--params-file', path], ros_env)
-    assert rc == 2 and len(err) == 1, err
-    assert err[0].startswith(f'{exe}: error: ') and words in err[0], err
-    if case in ('typo', 'not a number'):
-        assert param in err[0]
-    else:
-        assert path in err[0]
-
-
-def test_a_p_value_that_is_not_yaml_is_exit_2(ros_env):
-    rc, err = run_executable('sim_node', ['--ros-args', '-p', 'backlash:=[1,'], ros_env)
-    assert rc == 2 and len(err) == 1 and err[0].startswith('sim_node: error: -p backlash: ')
+from helpers import RigHarness
 
 
 def test_a_float_for_an_integer_parameter_reads_back_as_an_integer(rclpy_context):
@@ -163,16 +101,6 @@ def test_two_sims_of_one_name_are_reported(rclpy_context):
         assert 'other node(s) named /sim_node' in warned()[-1].message
     finally:
         h.close()
-
-
-def test_result_files_follow_the_umask(tmp_path):
-    from gear_rig_sim.common.files import atomic_write_text
-    old = os.umask(0o022)
-    try:
-        atomic_write_text(tmp_path / 'x.json', '{}')
-    finally:
-        os.umask(old)
-    assert stat.S_IMODE((tmp_path / 'x.json').stat().st_mode) == 0o644
 
 
 def test_a_sweep_refuses_two_sims_of_one_name(rclpy_context, tmp_path):

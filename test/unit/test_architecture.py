@@ -10,7 +10,9 @@ from pathlib import Path
 
 import pytest
 
-PACKAGE = Path(__file__).resolve().parents[1] / 'gear_rig_sim'
+from helpers import REPO
+
+PACKAGE = REPO / 'gear_rig_sim'
 
 #: layer -> the layers it may import (itself always)
 ALLOWED = {

@@ -2,11 +2,12 @@
 here, so it is checked statically)."""
 import ast
 import re
-from pathlib import Path
 
 import yaml
 
-ROOT = Path(__file__).resolve().parent.parent
+from helpers import REPO
+
+ROOT = REPO
 
 
 def test_launch_file_refers_to_what_the_package_installs():

@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+from helpers import REPO
+
 PACKAGE = 'gear_rig_sim'
 
 # ROS packages a module may import, each of which needs an <exec_depend> in package.xml.

@@ -5,14 +5,14 @@ into layers; these tests keep every later change honest about the numbers and th
 demo's grid is there too: the demo's ROS sweep must write the same bytes (``test_demo.py``).
 """
 import csv
-from pathlib import Path
 
 import pytest
+
+from helpers import GOLDEN
 
 from gear_rig_sim.cli.batch_sweep import main
 from gear_rig_sim.sweep.results import CSV_COLUMNS
 
-GOLDEN = Path(__file__).parent / 'golden'
 GRID = ['--f-start', '2000', '--f-stop', '2600', '--ratio', '1.05', '--settle-steps', '5000',
         '--average-steps', '2000', '--excitation', 'driver']
 

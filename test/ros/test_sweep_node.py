@@ -1,23 +1,15 @@
-"""sweep_node: exact agreement with the offline sweep, result topics, failures, cross-process."""
+"""sweep_node in process: exact agreement with the offline sweep, result topics, failures."""
 import json
 import math
-import signal
-import subprocess
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from helpers import RigHarness, installed_executable, spin_until
+from helpers import REPO, RigHarness
 
 from gear_rig_sim.common import interface as I
 from gear_rig_sim.model import GearPair
-from gear_rig_sim.model import kernel as K
 from gear_rig_sim.sweep.summary import summarize
-from gear_rig_sim.model.metrics import accumulate_samples, from_accumulator, new_accumulator
-from gear_rig_sim.model.params import ParameterError
-from gear_rig_sim.model.rig import Rig
 from gear_rig_sim.sweep.grid import frequency_grid
 from gear_rig_sim.sweep.results import CSV_COLUMNS, CSV_COLUMNS_WITH_ANALYSIS, read_csv, write_csv
 from gear_rig_sim.sweep.runner import SweepSpec, run_sweep
@@ -74,7 +66,6 @@ def run_in_process(h, tmp_path, **params):
     return node
 
 
-# ---------------------------------------------------------------------------- pieces
 def test_cdr_parser_reads_what_rclpy_serializes():
     from rclpy.serialization import serialize_message
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -102,82 +93,6 @@ def test_cdr_parser_reads_what_rclpy_serializes():
         float64_multiarray_values(serialize_message(msg)[:40])
 
 
-@pytest.mark.parametrize('values', [{}, {'clutch_config': 'CB', 'excitation': 'driver'}])
-def test_accumulate_samples_is_the_kernel_bit_for_bit(values):
-    g = GearPair.from_values(values)
-    rig = Rig(g, 2600.0)
-    rig.run(30000)
-    acc = new_accumulator()
-    K.init_accumulator(rig.y, rig.clock, g.p, acc)
-    before = acc[K.A_LAST_DTE]
-    dte = np.empty(7777)
-    rig.run(dte.size, dte_out=dte, acc=acc)
-    mine = accumulate_samples(dte, before, g.half_backlash)
-    dte_part = [K.A_N, K.A_SUM_DDTE2, K.A_SUM_DTE, K.A_SUM_DTE2, K.A_MIN, K.A_MAX,
-                K.A_BACKSIDE, K.A_SEPARATED, K.A_LAST_DTE, K.A_REF]
-    np.testing.assert_array_equal(mine[dte_part], acc[dte_part])
-    for i in set(range(K.A_SIZE)) - set(dte_part) - {K.A_LAST_IN, K.A_LAST_OUT}:
-        mine[i] = acc[i]
-    assert from_accumulator(mine) == from_accumulator(acc)
-
-
-def test_tick_plan_makes_the_average_window_one_tick():
-    from gear_rig_sim.sweep.ticks import MAX_CALL_TICKS, tick_plan
-    assert tick_plan(100_000, 10_000) == [(10_000, 11)]
-    assert tick_plan(0, 5000) == [(5000, 1)]
-    assert tick_plan(7000, 3000) == [(3000, 2), (1000, 1), (3000, 1)]
-    assert tick_plan(500, 3000) == [(500, 1), (3000, 1)]
-    big = tick_plan(1000 * 1000, 1000)
-    assert sum(k for _, k in big) == 1001 and max(k for _, k in big) <= MAX_CALL_TICKS
-    for settle, avg in ((100_000, 10_000), (7000, 3000), (12345, 678), (0, 1)):
-        plan = tick_plan(settle, avg)
-        assert sum(s * k for s, k in plan) == settle + avg and plan[-1][0] == avg
-
-
-def test_point_layout_constants_follow_the_csv_columns():
-    S = I
-    assert S.POINT_FIELDS == tuple(c for c in CSV_COLUMNS if c != 'status')
-    assert S.POINT_SIZE == len(S.POINT_FIELDS) + len(S.POINT_ANALYSIS_FIELDS)
-    from gear_rig_sim.response.point import ANALYSIS_COLUMNS
-    assert set(S.POINT_ANALYSIS_FIELDS) == set(ANALYSIS_COLUMNS)
-    assert S.P_AMP_MESH_ORDER_0P5 == len(S.POINT_FIELDS)
-    for name, idx in [(n, getattr(S, n)) for n in dir(S) if n.startswith('P_')]:
-        assert 0 <= idx < S.POINT_SIZE, name
-    assert S.POINT_FIELDS[S.P_ODTE] == 'odte_m'
-    assert S.POINT_FIELDS[S.P_GEAR2_DISPLACEMENT] == 'gear2_displacement_rad'
-    assert S.POINT_FIELDS[S.P_CLUTCH_IN_EVENTS] == 'clutch_in_disengage_events'
-
-
-@pytest.mark.parametrize('params,name,words', [
-    ({'f_start': 5000.0, 'f_stop': 1000.0}, 'f_start', 'above f_stop'),
-    ({'f_start': 2000.0, 'f_stop': 2000.0, 'points': 3}, 'points', 'below f_stop'),
-    ({'direction': 'sideways'}, 'direction', 'sideways'),
-    ({'points': 1}, 'points', '>= 2'),
-    ({'sim_parameters': ['backlash=-1']}, 'sim_parameters', 'backlash'),
-    ({'sim_parameters': ['gearz=3']}, 'sim_parameters', 'unknown parameter'),
-    ({'sim_parameters': ['mesh_frequency=3000']}, 'sim_parameters', 'sweep grid'),
-    ({'output_dir': '/nonexistent/dir'}, 'output_dir', 'not a directory'),
-])
-def test_bad_sweep_parameters_are_refused_by_name(params, name, words, tmp_path):
-    from gear_rig_sim.sweep.settings import make_config, PARAMETERS
-    values = {p.name: p.default for p in PARAMETERS}
-    values.update({"output_dir": str(tmp_path), **params})
-    with pytest.raises(ParameterError) as err:
-        make_config(values)
-    assert err.value.name == name and words in str(err.value), str(err.value)
-
-
-def test_points_parameter_gives_a_log_grid(tmp_path):
-    from gear_rig_sim.sweep.settings import make_config, PARAMETERS
-    values = {p.name: p.default for p in PARAMETERS}
-    values.update(output_dir=str(tmp_path), f_start=1000.0, f_stop=4000.0, points=5)
-    cfg = make_config(values)
-    grid = [f for d, f in cfg.plan(50) if d == 'up']
-    assert len(grid) == 5
-    np.testing.assert_allclose(grid, [1000, 1414.2135, 2000, 2828.427, 4000], rtol=1e-6)
-
-
-# ---------------------------------------------------------------------------- in process
 def test_the_analysis_through_ros_equals_batch_sweeps(rig, tmp_path, nc_analysed):
     """With analysis on, the node's CSV (every classic and analysis column), its side file and
     the class on sweep/point are batch_sweep's, from the state the sim reports per window."""
@@ -259,21 +174,6 @@ def test_sweep_equals_run_sweep_and_topics_csv_and_summary_agree(rig, tmp_path, 
     assert h.sim.get_parameter('step_ticks').value == 1
     assert h.sim.get_parameter('real_time_factor').value == 1.0
     assert h.sim.get_parameter('paused').value is True
-
-
-def test_nc_resonance_jumps_up_on_the_up_sweep_only(nc_reference):
-    """What the model gives across the NC resonance (checked in the in-process sweep above,
-    which equals this reference bit for bit): the up branch jumps up between 2208 and 2252 Hz,
-    the down branch stays on the upper branch to 2000 Hz, so the curve is multi-valued there."""
-    s = summarize(nc_reference)
-    up, down = s['jumps']['up'], s['jumps']['down']
-    assert len(up) == 1 and up[0]['kind'] == 'up'
-    assert up[0]['from_hz'] == pytest.approx(2208.16, abs=0.01)
-    assert up[0]['to_hz'] == pytest.approx(2252.32, abs=0.01)
-    assert up[0]['ratio'] > 2.0
-    assert down == []
-    assert s['multivalued_band_hz'] == pytest.approx([2000.0, 2208.16], abs=0.01)
-    assert s['peaks']['down']['mesh_frequency_hz'] == 2000.0
 
 
 def test_windows_that_do_not_divide_and_clutch_counters_stay_exact(rig, tmp_path):
@@ -481,157 +381,6 @@ def test_a_vanished_sim_and_a_point_timeout_name_the_point(rig, tmp_path):
     assert slow.error.startswith('point 1/48') and 'point_timeout of 0.02 s' in slow.error
 
 
-# ---------------------------------------------------------------------------- processes
-def ros_args(params: dict, remaps=()) -> list:
-    out = ['--ros-args']
-    for r in remaps:
-        out += ['-r', r]
-    for k, v in params.items():
-        if isinstance(v, list):
-            v = '[' + ','.join(f"'{x}'" for x in v) + ']'
-        elif isinstance(v, bool):
-            v = str(v).lower()
-        out += ['-p', f'{k}:={v}']
-    return out
-
-
-class Processes:
-    def __init__(self, env, tmp_path):
-        self.env, self.tmp, self.procs = env, tmp_path, []
-
-    def start(self, exe, params, name, remaps=()):
-        log = open(self.tmp / f'{name}.log', 'w')
-        p = subprocess.Popen([str(installed_executable(exe))] + ros_args(params, remaps),
-                             env=self.env,
-                             stdout=log, stderr=subprocess.STDOUT)
-        p.log_path = self.tmp / f'{name}.log'
-        self.procs.append((p, log))
-        return p
-
-    def close(self):
-        for p, log in self.procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-                try:
-                    p.wait(5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
-            log.close()
-
-
-@pytest.fixture
-def procs(ros_env, tmp_path):
-    p = Processes(ros_env, tmp_path)
-    yield p
-    p.close()
-
-
-def test_bad_parameters_exit_2_naming_the_parameter(procs):
-    p = procs.start('sweep_node', {'f_start': 5000.0, 'f_stop': 1000.0}, 'bad')
-    assert p.wait(TIMEOUT) == 2
-    assert 'f_start' in p.log_path.read_text()
-
-
-def test_an_idle_node_kept_up_exits_0_on_sigint(procs, rclpy_context):
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from std_srvs.srv import Trigger
-    p = procs.start('sweep_node', {'autostart': False, 'exit_when_done': False}, 'idle')
-    # up when its ~/start service is on the graph
-    watcher = rclpy.create_node('idle_watcher', context=rclpy_context)
-    ex = SingleThreadedExecutor(context=rclpy_context)
-    ex.add_node(watcher)
-    start = watcher.create_client(Trigger, '/sweep_node/start')
-    assert spin_until(ex, start.service_is_ready, TIMEOUT), p.log_path.read_text()
-    watcher.destroy_node()
-    p.send_signal(signal.SIGINT)
-    assert p.wait(TIMEOUT) == 0, p.log_path.read_text()
-
-
-def test_three_processes_sim_sweep_and_client(rclpy_context, procs, tmp_path):
-    """The installed executables, as `ros2 run` starts them, and this test as the third
-    process: the sweep (in namespace /rig, finding the sim by name) completes and its CSV is
-    the offline sweep's, byte for byte."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
-    grid = dict(f_start=2000.0, f_stop=2600.0, ratio=1.03, direction='updown',
-                settle_steps=20000, average_steps=5000)
-    client = rclpy.create_node('sweep_watcher', context=rclpy_context)
-    ex = SingleThreadedExecutor(context=rclpy_context)
-    ex.add_node(client)
-    summaries, odte = [], []
-    client.create_subscription(String, '/rig/sweep/summary', summaries.append, QoSProfile(
-        depth=1, reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL))
-    client.create_subscription(JointState, '/rig/sweep/odte', odte.append, QoSProfile(
-        depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-    try:
-        # the sim playing in real time, as a user leaves it: the sweep pauses it, drops the
-        # batches still in flight, and lets it play on afterwards
-        procs.start('sim_node', {'clutch_config': 'CB'}, 'sim')
-        sweep = procs.start('sweep_node', {'analysis': False,
-            **grid, 'sim_node': '/sim_node', 'excitation': 'driver',
-            'sim_parameters': ['excitation_amplitude=4e-05'], 'output_dir': str(tmp_path),
-            'output_name': 'ros', 'autostart': False}, 'sweep', remaps=['__ns:=/rig'])
-        # start it through its service once this process hears its result topics
-        from std_srvs.srv import Trigger
-        start = client.create_client(Trigger, '/rig/sweep_node/start')
-        assert spin_until(ex, lambda: start.service_is_ready() and all(
-            s.get_publisher_count() > 0 for s in client.subscriptions), TIMEOUT), \
-            sweep.log_path.read_text()
-        fut = start.call_async(Trigger.Request())
-        assert spin_until(ex, fut.done, TIMEOUT) and fut.result().success, fut.result()
-        assert spin_until(ex, lambda: sweep.poll() is not None, 60), 'sweep never ended'
-        log = sweep.log_path.read_text()
-        assert sweep.returncode == 0, log
-        ref = run_sweep(SweepSpec(values={'clutch_config': 'CB', 'excitation': 'driver',
-                                          'excitation_amplitude': 4e-5}, **grid))
-        write_csv(ref, tmp_path / 'offline.csv')
-        assert (tmp_path / 'ros.csv').read_bytes() == (tmp_path / 'offline.csv').read_bytes()
-        assert spin_until(ex, lambda: summaries and len(odte) == len(ref), TIMEOUT), \
-            f'{len(summaries)} summaries, {len(odte)} of {len(ref)} odte messages'
-        assert json.loads(summaries[-1].data) == json.loads((tmp_path / 'ros.json').read_text())
-        assert [m.position[0] for m in odte] == [r['odte_m'] for r in ref]
-        assert 'point 1/' in log and '(100.0 %)' in log
-    finally:
-        ex.shutdown()
-        client.destroy_node()
-
-
-@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
-def test_a_signal_keeps_the_completed_points(procs, tmp_path, sig):
-    grid = dict(f_start=2000.0, f_stop=3200.0, ratio=1.001, direction='up', settle_steps=20000,
-                average_steps=5000)
-    procs.start('sim_node', {'paused': True}, 'sim')
-    sweep = procs.start('sweep_node', {**grid, 'output_dir': str(tmp_path), 'analysis': False},
-                        'sweep')
-    csv_path = tmp_path / 'sweep.csv'
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and sweep.poll() is None:
-        if csv_path.exists() and len(csv_path.read_text().splitlines()) >= 4:
-            break
-        time.sleep(0.05)
-    assert sweep.poll() is None, sweep.log_path.read_text()
-    sweep.send_signal(sig)
-    assert sweep.wait(TIMEOUT) == 130, sweep.log_path.read_text()
-    rows = read_csv(csv_path)
-    assert len(rows) >= 3
-    f_last = frequency_grid(2000.0, 3200.0, 1.001)[len(rows) - 1]
-    ref = run_sweep(SweepSpec(values={}, **{**grid, 'f_stop': float(f_last)}))
-    assert rows == [{**r} for r in read_back(ref, tmp_path)]
-    summary = json.loads((tmp_path / 'sweep.json').read_text())
-    assert summary['outcome'] == 'interrupted' and summary['rows'] == len(rows)
-
-
-def read_back(rows, tmp_path):
-    write_csv(rows, tmp_path / 'ref.csv')
-    return read_csv(tmp_path / 'ref.csv')
-
-
 PRESETS = {'nc': ('NC', 'none'), 'nc_driver': ('NC', 'driver'), 'nc_load': ('NC', 'load'),
            'cb_driver': ('CB', 'driver'), 'cb_load': ('CB', 'load'),
            'ci_driver': ('CI', 'driver'), 'ci_load': ('CI', 'load'),
@@ -640,7 +389,7 @@ PRESETS = {'nc': ('NC', 'none'), 'nc_driver': ('NC', 'driver'), 'nc_load': ('NC'
 
 def test_presets_load_as_params_files_and_say_what_they_name(rclpy_context, tmp_path):
     from gear_rig_sim.nodes.sweep_node import SweepNode
-    config = Path(__file__).resolve().parents[1] / 'config'
+    config = REPO / 'config'
     found = {p.stem.removeprefix('sweep_') for p in config.glob('sweep_*.yaml')}
     assert found == set(PRESETS)
     for name, (cfg, exc) in PRESETS.items():
@@ -657,13 +406,3 @@ def test_presets_load_as_params_files_and_say_what_they_name(rclpy_context, tmp_
                 assert len(c.plan(50)) == 324
         finally:
             node.destroy_node()
-
-
-def test_rpm_speeds_become_mesh_frequencies_with_the_sims_teeth(tmp_path):
-    from gear_rig_sim.sweep.settings import make_config, PARAMETERS
-    values = {p.name: p.default for p in PARAMETERS}
-    values.update(output_dir=str(tmp_path), f_start=2400.0, f_stop=3600.0, ratio=1.5,
-                  speed_unit='rpm', direction='up')
-    cfg = make_config(values)
-    assert cfg.plan(50) == [('up', 2000.0), ('up', 3000.0)]      # 2400 rpm x 50 teeth / 60
-    assert cfg.plan(25) == [('up', 1000.0), ('up', 1500.0)]

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from helpers import RigHarness, spin_until
+from helpers import RigHarness
 from reference_model import dte_stats
 
 from gear_rig_sim.common import interface as I
