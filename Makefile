@@ -3,7 +3,8 @@
 #
 #   make .venv    create .venv and install requirements.txt (re-runs when it changes)
 #   make build    colcon build into build/ + install/, and an editable install into .venv
-#   make test     build, then run pytest   (make test PYTEST_ARGS="-k foo")
+#   make test     build, then run every test (CI)   (make test PYTEST_ARGS="-k foo")
+#   make test-fast  the unit and in-process ROS tests, not the slow ones: well under a minute
 #   make demo     build, then run the demo (make demo DEMO_ARGS="...")
 #   make bench    build, then run bench/run_all.py if it exists (make bench BENCH_ARGS=kernel)
 #   make clean    remove build/, install/, log/ and caches (keeps .venv)
@@ -40,7 +41,7 @@ RIG_ENV = env AMENT_PREFIX_PATH=$(CURDIR)/install/gear_rig_sim:$(VENV) \
 COLCON_BUILD = $(VENV_BIN)/colcon --log-base build/colcon_log build \
 	--symlink-install --paths . --build-base build --install-base install
 
-.PHONY: venv build test demo bench clean distclean
+.PHONY: venv build test test-fast demo bench clean distclean
 
 venv .venv: $(STAMP)
 
@@ -65,6 +66,10 @@ build: $(STAMP) $(EDITABLE_STAMP)
 # pytest's exit code 5 ("no tests collected") fails this recipe like any non-zero code.
 test: build
 	$(RIG_ENV) $(VENV_BIN)/python -m pytest $(PYTEST_ARGS)
+
+# test/unit: no rclpy; test/ros: nodes in process; test/process: the installed executables
+test-fast: build
+	$(RIG_ENV) $(VENV_BIN)/python -m pytest test/unit test/ros -m "not slow" $(PYTEST_ARGS)
 
 demo: build
 	$(RIG_ENV) $(VENV_BIN)/demo $(DEMO_ARGS)

@@ -246,6 +246,7 @@ def test_kernel_matches_plain_reference_through_disengage_and_contact_loss():
     np.testing.assert_allclose(rig.y, y_ref, rtol=1e-6, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_kernel_odte_agrees_with_scipy_dop853():
     from scipy.integrate import solve_ivp
     values = dict(excitation='driver')
