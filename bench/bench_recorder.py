@@ -94,7 +94,7 @@ def bench_callback_path(n: int) -> dict:
                                    message_definition('sensor_msgs/msg/JointState'))
         from gear_rig_sim.nodes.recorder_node import MODE_TRUSTED_STAMP, TopicState
         st = TopicState('/joint_states', 'sensor_msgs/msg/JointState', index, MODE_TRUSTED_STAMP)
-        node._streams[index] = (-1, time.monotonic())
+        node._timeline.add_stream(index)
         cb = node._make_callback(st)
         k = len(payloads)
         t0 = time.perf_counter()

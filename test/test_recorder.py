@@ -823,11 +823,22 @@ def test_rerun_mcap_convert_of_a_recorded_bag_plots_with_names_on_a_duration_tim
     assert names['/clutch_engaged/position'] == ['clutch_in', 'clutch_out']
 
 
-def test_docs_list_every_recorder_parameter():
-    from gear_rig_sim.nodes.recorder_node import PARAMETERS
+def test_the_recorder_declares_exactly_its_table_and_the_docs_render_it(rclpy_context, tmp_path):
+    from gear_rig_sim.bag.settings import PARAMETERS
+    from gear_rig_sim.cli import param_docs
+    rec = make_recorder(rclpy_context, tmp_path / 'bag', diagnostics_period=0.0)
+    try:
+        own = {'use_sim_time', 'start_type_description_service'}
+        declared = {n for n in rec._parameters if n not in own}
+        assert declared == {p.name for p in PARAMETERS}
+        for p in PARAMETERS:
+            d = rec.describe_parameter(p.name)
+            assert d.read_only, p.name
+    finally:
+        rec.close()
+        rec.destroy_node()
     doc = (Path(__file__).resolve().parents[1] / 'docs' / 'recording.md').read_text()
-    missing = [name for name, _, _ in PARAMETERS if f'| `{name}` |' not in doc]
-    assert not missing, f'docs/recording.md does not document {missing}'
+    assert param_docs.render_table(PARAMETERS) in doc
 
 
 def test_all_topics_records_what_is_discovered_except_the_excluded(rclpy_context, tmp_path):
@@ -868,3 +879,45 @@ def test_recorder_refuses_an_existing_output_and_a_bad_compression(ros_env, tmp_
         [str(installed_executable('recorder_node')), '--ros-args', '-p',
          f'output:={tmp_path / "taken"}'], env=ros_env, capture_output=True, text=True,
         timeout=30).stderr
+
+
+@pytest.fixture(scope='module')
+def bad_inputs(tmp_path_factory):
+    d = tmp_path_factory.mktemp('bad_inputs')
+    (d / 'regular').write_text('x')
+    (d / 'wrong_key.yaml').write_text('recorder_nod:\n  ros__parameters:\n    chunk_size: 4096\n')
+    (d / 'unknown.yaml').write_text('recorder_node:\n  ros__parameters:\n    chunk_sise: 4096\n')
+    (d / 'malformed.yaml').write_text('recorder_node: [\n')
+    return d
+
+
+# (what the user gives, what the one line must name)
+BAD_INPUTS = [
+    (['-p', 'chunk_size:=0'], 'chunk_size: 0 must be >= 1024'),
+    (['-p', 'chunk_size:=abc'], 'chunk_size: expected an integer'),
+    (['-p', 'f_strat:=1'], 'f_strat: unknown parameter'),
+    (['-p', 'compression:=bzip2'], 'compression:'),
+    (['-p', 'reorder_window:=-1.0'], 'reorder_window:'),
+    (['--params-file', '{d}/wrong_key.yaml'], 'wrong_key.yaml: has no section for /recorder_node'),
+    (['--params-file', '{d}/unknown.yaml'], 'chunk_sise: unknown parameter'),
+    (['--params-file', '{d}/malformed.yaml'], 'malformed.yaml: not valid YAML'),
+    (['--params-file', '{d}/missing.yaml'], 'missing.yaml: No such file'),
+    (['-p', 'output:={d}/regular/bag'], 'output: cannot create'),     # under a regular file
+    (['-p', 'output:=/proc/gear_rig_sim_bag'], 'output: cannot create'),   # not writable
+    (['-p', 'output:={d}/regular'], 'output: '),                    # an existing file
+]
+
+
+@pytest.mark.parametrize('args,named', BAD_INPUTS, ids=[a[-1].split('/')[-1] for a, _ in BAD_INPUTS])
+def test_bad_input_exits_2_with_one_line_naming_it(ros_env, bad_inputs, tmp_path, args, named):
+    args = [a.format(d=bad_inputs) for a in args]
+    if not any(a.startswith('output:=') for a in args):
+        args = ['-p', f'output:={tmp_path / "bag"}'] + args
+    result = subprocess.run([str(installed_executable('recorder_node')), '--ros-args', *args],
+                            env=ros_env, capture_output=True, text=True, timeout=30)
+    assert result.returncode == 2, result.stdout + result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('recorder_node: error: '), result.stderr
+    assert named in lines[0], lines[0]
+    assert 'Traceback' not in result.stdout + result.stderr
+    assert not (tmp_path / 'bag').exists() or not any((tmp_path / 'bag').iterdir())
