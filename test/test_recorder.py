@@ -921,3 +921,165 @@ def test_bad_input_exits_2_with_one_line_naming_it(ros_env, bad_inputs, tmp_path
     assert named in lines[0], lines[0]
     assert 'Traceback' not in result.stdout + result.stderr
     assert not (tmp_path / 'bag').exists() or not any((tmp_path / 'bag').iterdir())
+
+
+# ------------------------------------------------------------------------------- storage faults
+def run_until_storage_fault(fake_rig, ros_env, out, log_path, *params, preexec_fn=None,
+                            when_recording=None, limit=60_000):
+    """Record the fake rig into ``out`` until the recorder exits; returns (code, stderr)."""
+    args = [str(installed_executable('recorder_node')), '--ros-args', '-p', f'output:={out}',
+            '-p', 'diagnostics_period:=0.1', '-p', 'discovery_period:=0.1',
+            '-p', 'chunk_size:=16384', '-p', 'chunk_interval:=0.0', '-p', 'reorder_window:=0.1']
+    for p in params:
+        args += ['-p', p]
+    with open(log_path, 'w') as log, open(f'{log_path}.err', 'w') as err:
+        proc = subprocess.Popen(args, env=ros_env, stdout=log, stderr=err,
+                                preexec_fn=preexec_fn)
+    try:
+        assert fake_rig.wait_subscribed(), Path(f'{log_path}.err').read_text()
+        if when_recording:
+            when_recording()
+        while proc.poll() is None and fake_rig.sent < limit:
+            fake_rig.publish(200)
+            fake_rig.ex.spin_once(timeout_sec=0.005)
+        code = proc.wait(timeout=TIMEOUT)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return code, Path(f'{log_path}.err').read_text()
+
+
+def check_fault_bag(out, errno_name, stderr, ros_env):
+    """Exit 4's promises: one line, summary.json with the reason and the counts, metadata.yaml,
+    and every message the summary counts in the bag readable (rosbags), a prefix of what was
+    sent, in order: at once if the line says the bag is closed and readable, after `recover`
+    if it says that is needed (the last file is then cut at its last whole record)."""
+    lines = [ln for ln in stderr.splitlines() if ln.startswith('recorder_node: error:')]
+    assert len(lines) == 1 and f'({errno_name})' in lines[0], stderr
+    s = json.loads((out / 'summary.json').read_text())
+    fault = s['storage_fault']
+    assert fault['errno'] == errno_name and fault['reason'] and s['closed_cleanly'] is False
+    m = yaml.safe_load((out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert m['message_count'] == s['messages_in_bag']
+    if fault['needs_recover']:
+        assert f'run `recover {out}`' in lines[0]
+        [last] = [f for f in bagmod.mcap_files(out) if not bagmod.has_footer(f)]
+        assert count_messages_in_complete_chunks(last) == sum(
+            x['message_count'] for x in m['files'] if x['path'] == last.name)
+        r = subprocess.run([str(installed_executable('recover')), str(out)], env=ros_env,
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+    else:
+        assert 'closed and readable' in lines[0]
+    msgs, (meta, _) = read_with_rosbags(out)
+    got = [int(m.position[0]) for _, m in msgs['/joint_states']]
+    assert len(got) > 100 and got == list(range(len(got)))
+    assert s['topics']['/joint_states']['in_bag'] == len(got)
+    assert meta.message_count == s['messages_in_bag'] == sum(len(v) for v in msgs.values())
+    for f in bagmod.mcap_files(out):
+        assert bagmod.has_footer(f)
+    return s
+
+
+def test_a_file_size_limit_stops_the_recorder_with_exit_4_and_a_readable_bag(
+        fake_rig, ros_env, tmp_path):
+    import resource
+    out = tmp_path / 'bag'
+
+    def limit():      # what `ulimit -f` does; the write beyond it raises SIGXFSZ and EFBIG
+        resource.setrlimit(resource.RLIMIT_FSIZE, (300_000, 300_000))
+    code, stderr = run_until_storage_fault(fake_rig, ros_env, out, tmp_path / 'rec.log',
+                                           preexec_fn=limit)
+    assert code == 4, stderr + (tmp_path / 'rec.log').read_text()
+    s = check_fault_bag(out, 'EFBIG', stderr, ros_env)
+    assert (out / 'bag_0.mcap').stat().st_size <= 300_000
+    assert s['storage_fault']['messages_not_written'] >= s['storage_fault'][
+        'messages_lost_in_writer'] > 0
+
+
+def test_a_split_file_that_cannot_be_created_stops_with_exit_4_and_keeps_the_closed_files(
+        fake_rig, ros_env, tmp_path):
+    out = tmp_path / 'bag'
+
+    def block_next_file():  # root ignores permissions: the next file's name is taken instead
+        assert spin_until(fake_rig.ex, (out / 'bag_0.mcap').exists, TIMEOUT)
+        (out / 'bag_1.mcap').mkdir()
+    code, stderr = run_until_storage_fault(fake_rig, ros_env, out, tmp_path / 'rec.log',
+                                           'max_bag_size:=40000', when_recording=block_next_file)
+    assert code == 4, stderr + (tmp_path / 'rec.log').read_text()
+    s = check_fault_bag(out, 'EISDIR', stderr, ros_env)
+    assert s['files'] == ['bag_0.mcap'] and s['storage_fault']['operation'] == 'split'
+
+
+@pytest.fixture
+def small_filesystem(tmp_path):
+    """A 1 MiB tmpfs (needs root and mount rights; skipped elsewhere)."""
+    mnt = tmp_path / 'small'
+    mnt.mkdir()
+    r = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=1m', 'tmpfs', str(mnt)],
+                       capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f'cannot mount a tmpfs here: {r.stderr.strip()}')
+    yield mnt
+    subprocess.run(['umount', str(mnt)], capture_output=True)
+
+
+def test_a_full_disk_stops_the_recorder_with_exit_4_and_a_readable_bag(
+        fake_rig, ros_env, tmp_path, small_filesystem):
+    out = small_filesystem / 'bag'
+    code, stderr = run_until_storage_fault(fake_rig, ros_env, out, tmp_path / 'rec.log')
+    assert code == 4, stderr + (tmp_path / 'rec.log').read_text()
+    check_fault_bag(out, 'ENOSPC', stderr, ros_env)
+
+
+# ------------------------------------------------------------------------------- time origin
+def test_a_bag_of_a_sim_that_ran_before_the_recorder_starts_at_its_first_sim_stamped_message(
+        rclpy_context, tmp_path):
+    """The sim has run 2 s of sim time and is paused; its /diagnostics (wall-timed) reach the
+    recorder before any sim time does. The bag must still start at the first tick it holds."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from std_srvs.srv import Trigger
+    from gear_rig_sim.nodes.sim_node import SimNode
+    sim = SimNode(context=rclpy_context, parameter_overrides=[
+        Parameter('paused', value=True), Parameter('step_ticks', value=200),
+        Parameter('diagnostics_period', value=0.05)])
+    client = sim.create_client(Trigger, '/sim_node/step')
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(sim)
+
+    def step(ticks):
+        sim.set_parameters([Parameter('step_ticks', value=ticks)])
+        assert spin_until(ex, client.service_is_ready, TIMEOUT)
+        fut = client.call_async(Trigger.Request())
+        assert spin_until(ex, fut.done, TIMEOUT) and fut.result().success
+    step(200)                                   # 2 s of sim time before the recorder exists
+    rec = make_recorder(rclpy_context, tmp_path / 'bag', discovery_period=0.05,
+                        diagnostics_period=0.0, reorder_window=0.1)
+    ex.add_node(rec)
+    try:
+        assert spin_until(ex, lambda: set(ALL_SIM_TOPICS) <= set(rec.topics)
+                          and rec.topics[I.DIAGNOSTICS].count >= 3, TIMEOUT), rec.topics
+        assert rec._timeline.sim_now is None     # only /diagnostics so far: no sim time known
+        step(5)
+        assert spin_until(ex, lambda: rec.topics['/joint_states'].count >= 5, TIMEOUT)
+        spin_until(ex, lambda: False, 0.3)
+        summary = rec.close()
+    finally:
+        ex.shutdown()
+        rec.destroy_node()
+        sim.destroy_node()
+    raw = raw_messages(tmp_path / 'bag')
+    sim_stamped = [t for topic, t, _, _ in raw if topic in RIG + [I.CLOCK]]
+    first = min(sim_stamped)
+    assert first >= 2_000_000_000                # the sim had run 2 s
+    meta = yaml.safe_load((tmp_path / 'bag' / 'metadata.yaml').read_text())[
+        'rosbag2_bagfile_information']
+    start = meta['starting_time']['nanoseconds_since_epoch']
+    assert abs(start - first) <= 10_000_000      # within one tick (1000 steps of 1e-5 s)
+    assert meta['duration']['nanoseconds'] <= 6 * 10_000_000
+    diag = [(t, pub) for topic, t, pub, _ in raw if topic == I.DIAGNOSTICS]
+    assert len(diag) >= 3 and all(t >= start for t, _ in diag)
+    assert summary['start_time_s'] == start / 1e9
+    assert [t for _, t, _, _ in raw] == sorted(t for _, t, _, _ in raw)

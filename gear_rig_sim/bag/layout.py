@@ -23,6 +23,10 @@ COMPRESSIONS = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
                 'none': CompressionType.NONE}
 METADATA_FILE = 'metadata.yaml'
 SUMMARY_FILE = 'summary.json'
+# space held on the bag's file system while recording, freed on a storage fault (or at close)
+# so that the last file's index, metadata.yaml and summary.json still fit on a full disk
+RESERVE_FILE = '.space_reserve'
+RESERVE_BYTES = 256 * 1024
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 
 
@@ -36,11 +40,12 @@ def mcap_file_name(bag_dir, index: int) -> str:
 
 
 def mcap_files(bag_dir) -> list[Path]:
-    """The bag's .mcap files in split order (<name>_<index>.mcap sorts by index)."""
+    """The bag's .mcap files in split order (<name>_<index>.mcap sorts by index); regular files
+    only."""
     def key(p: Path):
         stem = p.stem.rsplit('_', 1)
         return (int(stem[1]) if len(stem) == 2 and stem[1].isdigit() else 1 << 30, p.name)
-    return sorted(Path(bag_dir).glob('*.mcap'), key=key)
+    return sorted((p for p in Path(bag_dir).glob('*.mcap') if p.is_file()), key=key)
 
 
 def has_footer(path) -> bool:

@@ -19,7 +19,8 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
-from .layout import COMPRESSIONS, LIBRARY, PROFILE, BagError, has_footer, mcap_files
+from .layout import (COMPRESSIONS, LIBRARY, PROFILE, RESERVE_FILE, BagError, has_footer,
+                     mcap_files)
 from .metadata import (FileInfo, TopicInfo, build_metadata, read_custom_data,
                        write_metadata_file)
 from .msgdefs import ros_type_name
@@ -122,6 +123,10 @@ def recover_bag(bag_dir, *, keep_original=True, compression='zstd', chunk_size=1
             info.end = msg.log_time if info.end is None else max(info.end, msg.log_time)
         info.size = path.stat().st_size
         file_infos.append(info)
+    try:
+        os.unlink(bag_dir / RESERVE_FILE)     # the killed recorder's space reserve
+    except OSError:
+        pass
     custom = dict(read_custom_data(bag_dir) or {})
     custom['recovered'] = time.strftime('%Y-%m-%dT%H:%M:%S%z')
     write_metadata_file(bag_dir, build_metadata(list(topics.values()), file_infos, custom))

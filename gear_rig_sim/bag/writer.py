@@ -7,7 +7,9 @@ still being filled (bounded by ``chunk_size`` and by how often the owner calls
 metadata.yaml from what survived.
 
 Storage faults: an OSError while writing (ENOSPC, EFBIG under a file-size limit, EIO, a split
-file that cannot be created) makes the writer stop for good. It cuts the current file back to
+file that cannot be created) makes the writer stop for good. It frees the space it holds in
+reserve (``.space_reserve``, RESERVE_BYTES, made at start so that a full disk still has room for
+the closing writes), cuts the current file back to
 the end of the last record written whole, tries to finish it in place
 (:func:`.finish.finish_in_place`: index, summary, footer), corrects its counts to what is on
 disk, writes metadata.yaml, and raises :class:`StorageFault`; every later call raises it again.
@@ -28,8 +30,8 @@ from mcap.writer import Writer
 from ..common.files import os_error_text
 from .finish import finish_in_place
 
-from .layout import (COMPRESSIONS, LIBRARY, MESSAGE_ENCODING, PROFILE, SCHEMA_ENCODING,
-                     BagError, mcap_file_name)
+from .layout import (COMPRESSIONS, LIBRARY, MESSAGE_ENCODING, PROFILE, RESERVE_BYTES,
+                     RESERVE_FILE, SCHEMA_ENCODING, BagError, mcap_file_name)
 from .metadata import (FileInfo, TopicInfo, build_metadata, serialized_bag_info,
                        write_metadata_file)
 from .qos import dump_qos_profiles
@@ -150,6 +152,7 @@ class BagWriter:
         self._records: tuple[list, list] = ([], [])   # this file's Schema and Channel records
         self._closed = False
         self.fault: StorageFault | None = None
+        self._reserve = self._make_reserve()
         try:
             self._open_file()
         except OSError as exc:
@@ -305,8 +308,33 @@ class BagWriter:
     def _storage(self, operation: str):
         return _StorageGuard(self, operation)
 
+    def _make_reserve(self) -> Path | None:
+        path = self.path / RESERVE_FILE
+        try:
+            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            try:
+                os.write(fd, bytes(RESERVE_BYTES))      # real blocks, not a sparse file
+            finally:
+                os.close(fd)
+            return path
+        except OSError:              # best effort: a disk that is full already gets none
+            try:
+                os.unlink(path)
+            except OSError:
+                pass
+            return None
+
+    def _free_reserve(self):
+        if self._reserve is not None:
+            try:
+                os.unlink(self._reserve)
+            except OSError:
+                pass
+            self._reserve = None
+
     def _on_fault(self, operation: str, exc: OSError) -> StorageFault:
         """Stop for good after ``exc``: keep what is on disk readable, see the module doc."""
+        self._free_reserve()
         target = exc.filename or (self.path / self.files[-1].path if self.files else self.path)
         fault = StorageFault(operation, str(target), exc)
         self.fault = fault
@@ -382,6 +410,7 @@ class BagWriter:
         with self._storage('close'):
             self._close_file()
             self._closed = True
+            self._free_reserve()
             self.write_metadata()
 
     @property
