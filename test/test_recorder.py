@@ -1083,3 +1083,43 @@ def test_a_bag_of_a_sim_that_ran_before_the_recorder_starts_at_its_first_sim_sta
     assert len(diag) >= 3 and all(t >= start for t, _ in diag)
     assert summary['start_time_s'] == start / 1e9
     assert [t for _, t, _, _ in raw] == sorted(t for _, t, _, _ in raw)
+
+
+# ------------------------------------------------------------------------------- recover's edges
+def tree_bytes(d):
+    return {p.name: p.read_bytes() for p in sorted(Path(d).iterdir())}
+
+
+def run_recover(ros_env, path):
+    return subprocess.run([str(installed_executable('recover')), str(path)], env=ros_env,
+                          capture_output=True, text=True, timeout=60)
+
+
+def test_recover_leaves_an_intact_bag_untouched(sim_bag, ros_env, tmp_path):
+    import shutil
+    bag = tmp_path / 'intact'
+    shutil.copytree(sim_bag.out, bag)
+    before = tree_bytes(bag)
+    r = run_recover(ros_env, bag)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.count('\n') == 1 and 'is intact' in r.stdout and 'nothing changed' in r.stdout
+    assert tree_bytes(bag) == before            # same files, same bytes (summary.json too)
+    assert json.loads((bag / 'summary.json').read_text())['closed_cleanly'] is True
+
+
+def test_recover_refuses_a_file_that_is_not_mcap_and_leaves_it_alone(ros_env, tmp_path):
+    bag = tmp_path / 'garbage'
+    bag.mkdir()
+    (bag / 'garbage_0.mcap').write_bytes(bytes(range(256)) * 40)
+    before = tree_bytes(bag)
+    r = run_recover(ros_env, bag)
+    assert r.returncode == 2, r.stdout + r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and 'is not an MCAP file' in lines[0] and 'Traceback' not in r.stderr
+    assert tree_bytes(bag) == before            # not renamed, no metadata.yaml written
+
+
+def test_recover_of_a_path_that_does_not_exist_says_so(ros_env, tmp_path):
+    r = run_recover(ros_env, tmp_path / 'no_such_bag')
+    assert r.returncode == 2
+    assert r.stderr.strip() == f'recover: error: {tmp_path / "no_such_bag"} does not exist'

@@ -19,13 +19,64 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
-from .layout import (COMPRESSIONS, LIBRARY, PROFILE, RESERVE_FILE, BagError, has_footer,
-                     mcap_files)
+import yaml
+
+from .layout import (COMPRESSIONS, LIBRARY, MCAP_MAGIC, METADATA_FILE, PROFILE, RESERVE_FILE,
+                     BagError, has_footer, mcap_files)
 from .metadata import (FileInfo, TopicInfo, build_metadata, read_custom_data,
                        write_metadata_file)
 from .msgdefs import ros_type_name
 from .qos import load_qos_profiles
 from .writer import UnbufferedFile
+
+
+class BagInputError(BagError):
+    """The path given is not a bag that recover can work on (missing, not MCAP, ...)."""
+
+
+def check_bag(bag_dir) -> list[Path]:
+    """The bag's .mcap files, after checking that each one is an MCAP file; touches nothing.
+
+    Raises :class:`BagInputError` for a path that does not exist, is not a directory, holds no
+    .mcap files, or holds a file that does not start with the MCAP magic (not MCAP at all:
+    there is nothing to salvage, and it is left as it is)."""
+    bag_dir = Path(bag_dir)
+    if not bag_dir.exists():
+        raise BagInputError(f'{bag_dir} does not exist')
+    if not bag_dir.is_dir():
+        raise BagInputError(f'{bag_dir} is not a bag directory')
+    files = mcap_files(bag_dir)
+    if not files:
+        raise BagInputError(f'{bag_dir} holds no .mcap files')
+    for path in files:
+        with open(path, 'rb') as f:
+            head = f.read(len(MCAP_MAGIC))
+        if head != MCAP_MAGIC:
+            raise BagInputError(f'{path} is not an MCAP file (it does not start with the MCAP '
+                                'magic); nothing was changed')
+    return files
+
+
+def is_intact(bag_dir) -> int | None:
+    """The message count if every file is finished and indexed and metadata.yaml agrees with
+    them (nothing to recover), else None."""
+    bag_dir = Path(bag_dir)
+    try:
+        files = check_bag(bag_dir)
+        meta = yaml.safe_load((bag_dir / METADATA_FILE).read_text())
+        info = meta['rosbag2_bagfile_information']
+        listed = {f['path']: f['message_count'] for f in info['files']}
+    except (BagError, OSError, yaml.YAMLError, KeyError, TypeError):
+        return None
+    if sorted(listed) != sorted(p.name for p in files):
+        return None
+    total = 0
+    for path in files:
+        summary = _intact_summary(path) if has_footer(path) else None
+        if summary is None or summary.message_count != listed[path.name]:
+            return None
+        total += summary.message_count
+    return total if total == info.get('message_count') else None
 
 
 @dataclass
@@ -77,9 +128,7 @@ def recover_bag(bag_dir, *, keep_original=True, compression='zstd', chunk_size=1
     metadata.yaml is rebuilt from the files' contents. Returns a report dict.
     """
     bag_dir = Path(bag_dir)
-    files = mcap_files(bag_dir)
-    if not files:
-        raise BagError(f'{bag_dir} holds no .mcap files')
+    files = check_bag(bag_dir)
     topics: dict[str, TopicInfo] = {}
     file_infos: list[FileInfo] = []
     report = {'bag': str(bag_dir), 'files': []}
