@@ -197,3 +197,46 @@ def test_the_nc_excitation_reading_is_the_inertia_ratio():
     t = excitation_transfer('NC', 'driver', 20.0, 100.0)
     assert t['min'] == pytest.approx(0.5, rel=1e-2) and t['max'] == pytest.approx(0.5, rel=1e-2)
     assert math.isclose(READING_VALUES['amp6um']['excitation_amplitude'], 6e-6)
+
+
+@pytest.mark.parametrize('extra,named', [
+    (['--out', '{tmp}/a_file/out'], 'out: '),              # --out under a regular file
+    (['--out', '/proc/paper_study'], 'out: cannot write'),  # a place nothing can be written
+    (['--doc', '{tmp}/no_such_dir/page.md'], 'doc: directory of'),
+    (['--doc', '{tmp}'], 'doc: '),                          # a directory, not a file
+    (['--bogus'], 'unrecognized arguments: --bogus'),
+    (['--ratio'], 'argument --ratio: expected one argument'),
+])
+def test_bad_arguments_and_unwritable_outputs_exit_2_with_one_line(tmp_path, capsys, extra,
+                                                                     named):
+    (tmp_path / 'a_file').write_text('x')
+    extra = [a.format(tmp=tmp_path) for a in extra]
+    args = TINY + (['--out', str(tmp_path / 'o')] if '--out' not in extra else []) + extra
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count('\n') == 1 and err.startswith('paper_study: error: ') and named in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['a_file']     # nothing written
+
+
+def test_report_only_of_a_folder_without_a_valid_results_json_exits_2(tmp_path, capsys):
+    (tmp_path / 'results.json').write_text('{not json')
+    assert main(['--report-only', '--out', str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count('\n') == 1 and 'results.json is not JSON' in err
+
+
+def test_a_result_that_cannot_be_written_after_the_run_exits_1_with_one_line(
+        study, tmp_path, capsys, monkeypatch):
+    import errno
+    import shutil
+    from gear_rig_sim.cli import paper_study
+    out = tmp_path / 'copy'
+    shutil.copytree(study[0], out)
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, 'No space left on device', str(out / 'results.json'))
+    monkeypatch.setattr(paper_study, 'write_report', full)
+    assert main(['--report-only', '--out', str(out)]) == 1
+    err = capsys.readouterr().err.splitlines()
+    assert err[-1] == (f'paper_study: error: cannot write {out / "results.json"}: '
+                       'No space left on device')

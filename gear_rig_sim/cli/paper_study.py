@@ -16,7 +16,10 @@ The study itself is :mod:`gear_rig_sim.study`: the cases (``cases``), the measur
 (``measures``), the claims (``claims*``), the figures (``figures``), the page and results.json
 (``report``) and the running of the cases (``study``). This module only reads the command line.
 
-Exit codes: 0 done (refused or faulted cases are results, reported in the page); 2 bad input.
+Exit codes: 0 done (refused or faulted cases are results, reported in the page); 1 a result file
+could not be written after the sweeps ran (the line names it); 2 bad input: an option, an --out or
+--doc that cannot be written, a --report-only without a readable results.json (nothing is run or
+written).
 """
 from __future__ import annotations
 
@@ -28,6 +31,7 @@ import time
 from pathlib import Path
 from typing import Sequence
 
+from ..common.files import check_writable, os_error_text
 from ..model.params import ParameterError
 from ..study.cases import build_cases
 from ..study.figures import FIGURES, make_figures
@@ -42,12 +46,41 @@ PROG = 'paper_study'
 DEFAULT_OUT = os.path.join('runs', 'paper_study')
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument error is one line, ``<prog>: error: <what>``, and exit 2 (no usage block)."""
+
+    def error(self, message):
+        self.exit(2, f'{self.prog}: error: {message}\n')
+
+
+def writable_dir(name: str, path: Path) -> None:
+    """Raise ParameterError unless ``path`` is, or can be made, a directory we can write in.
+    Nothing is left on disk: the nearest existing ancestor is tried with a temporary file."""
+    probe = path
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ParameterError(name, f'{str(path)!r} cannot be a directory: {str(probe)!r} is a '
+                             'file')
+    try:
+        check_writable(probe)
+    except OSError as exc:
+        raise ParameterError(name, f'cannot write in {str(probe)!r}: {os_error_text(exc)}') \
+            from None
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
         description='Regenerate the paper\'s parametric study (Figs 3-13) from offline up/down '
                     'sweeps and write a claim-by-claim verdict page.',
-        epilog='figures for --only: ' + ', '.join(f'{k} ({v[0]})' for k, v in FIGURES.items()))
+        epilog='figures for --only: ' + ', '.join(f'{k} ({v[0]})' for k, v in FIGURES.items())
+        + '\n\nexit codes: 0 done (refused or faulted cases are results, in the page); 1 a '
+        'result file could not be written after the sweeps ran; 2 bad input (an option, an '
+        '--out or --doc that cannot be written, --report-only without a readable '
+        'results.json): nothing is run or written')
     ap.add_argument('--quick', action='store_true',
                     help=f'reduced settings: {STUDY_QUICK.f_start:g}-{STUDY_QUICK.f_stop:g} Hz, '
                          f'ratio {STUDY_QUICK.ratio:g}, settle {STUDY_QUICK.settle_steps}, '
@@ -100,9 +133,25 @@ def main(argv: Sequence[str] | None = None) -> int:
             jobs = _number('jobs', args.jobs, int)
             if jobs < 1:
                 raise ParameterError('jobs', f'{jobs} must be >= 1')
+        writable_dir('out', out)
+        if args.doc:
+            doc = Path(args.doc)
+            if doc.is_dir():
+                raise ParameterError('doc', f'{args.doc!r} is a directory')
+            if not doc.resolve().parent.is_dir():
+                raise ParameterError('doc', f'directory of {args.doc!r} does not exist')
+            try:
+                check_writable(doc.resolve().parent)
+            except OSError as exc:
+                raise ParameterError('doc', f'cannot write {args.doc!r}: '
+                                     f'{os_error_text(exc)}') from None
         if args.report_only:
             # the settings, figures and case statuses of the run that wrote the CSVs
-            prev = json.loads((out / 'results.json').read_text())
+            try:
+                prev = json.loads((out / 'results.json').read_text())
+            except ValueError as exc:
+                raise ParameterError('report-only', f'{out / "results.json"} is not JSON '
+                                     f'({exc})') from None
             settings = prev['settings']
             figs = prev['figures_requested']
             names = set(prev['cases'])
@@ -115,17 +164,27 @@ def main(argv: Sequence[str] | None = None) -> int:
             cases, figs = select_cases(args.only)
             sweep_plan(settings['f_start'], settings['f_stop'], settings['ratio'], 'updown')
             SweepSpec(**settings).check()
-            if out.exists() and not out.is_dir():
-                raise ParameterError('out', f'{str(out)!r} is not a directory')
-            if args.doc and not Path(args.doc).resolve().parent.is_dir():
-                raise ParameterError('doc', f'directory of {args.doc!r} does not exist')
             command = [PROG, *argv]
+            status, timing = {}, {}
     except ParameterError as exc:
         err.write(f'{PROG}: error: {exc.name}: {exc.reason}\n')
         return 2
     except FileNotFoundError as exc:
         err.write(f'{PROG}: error: report-only: {exc.filename} not found (run the study first)\n')
         return 2
+    except (KeyError, TypeError) as exc:
+        err.write(f'{PROG}: error: report-only: {out / "results.json"} lacks {exc} (not one '
+                  'this tool wrote)\n')
+        return 2
+    try:
+        return _run(args, out, jobs, settings, cases, figs, status, timing, command, t_all)
+    except OSError as exc:
+        err.write(f'{PROG}: error: cannot write {exc.filename or out}: {os_error_text(exc)}\n')
+        return 1
+
+
+def _run(args, out, jobs, settings, cases, figs, status, timing, command, t_all) -> int:
+    err = sys.stderr
 
     out.mkdir(parents=True, exist_ok=True)
     if not args.report_only:
