@@ -1,5 +1,6 @@
 """The README's main job, reduced: three processes, a recorded sweep, consistent outputs."""
 import json
+from contextlib import nullcontext
 from pathlib import Path
 
 import pytest
@@ -54,3 +55,42 @@ def test_demo_leaves_a_consistent_run_folder(tmp_path, capsys):
     for d in ('up', 'down'):
         assert counts[f'/sweep/odte/{d}'] == sum(r['direction'] == d for r in rows)
     assert counts['/dte/dte'] == batches
+
+
+@pytest.mark.parametrize('args,named', [
+    (['--ratio', '0.9'], 'ratio: 0.9 must be > 1'),
+    (['--average-steps', '0'], 'average_steps: '),
+    (['--settle-steps', 'x'], "argument --settle-steps: invalid int value: 'x'"),
+    (['--bogus'], 'unrecognized arguments: --bogus'),
+    (['--out', '{tmp}/a_file/runs'], 'out: cannot create'),     # under a regular file
+    (['--out', '/proc/gear_rig_sim_runs'], 'out: cannot create'),
+])
+def test_bad_arguments_and_unwritable_outputs_exit_2_with_one_line_and_start_nothing(
+        tmp_path, capsys, args, named):
+    (tmp_path / 'a_file').write_text('x')
+    args = [a.format(tmp=tmp_path) for a in args]
+    if '--out' not in args:
+        args += ['--out', str(tmp_path / 'runs')]
+    with pytest.raises(SystemExit) if args[0] in ('--settle-steps', '--bogus') else nullcontext():
+        assert demo.main(args) == 2
+    captured = capsys.readouterr()
+    assert captured.err.count('\n') == 1 and captured.err.startswith('demo: error: ')
+    assert named in captured.err, captured.err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['a_file']
+    assert 'ROS domain' not in captured.out
+
+
+def test_the_demo_runs_on_the_users_ros_domain_id_and_claims_one_only_when_unset(capsys):
+    domain, lock, how = demo.choose_domain({'ROS_DOMAIN_ID': '42'})
+    assert (domain, lock) == (42, None) and 'ROS_DOMAIN_ID' in how
+    domain, lock, how = demo.choose_domain({})
+    try:
+        assert lock is not None and 1 <= domain <= 100 and 'private' in how
+    finally:
+        lock.close()
+    with pytest.raises(demo.ParameterError, match='ROS_DOMAIN_ID'):
+        demo.choose_domain({'ROS_DOMAIN_ID': 'abc'})
+    with pytest.raises(SystemExit):
+        demo.main(['--help'])
+    assert 'ROS domain ROS_DOMAIN_ID if it is set, else on a private one' in ' '.join(
+        capsys.readouterr().out.split())

@@ -1,27 +1,77 @@
 """The rig's main job in one command: a speed sweep across the NC resonance, recorded.
 
-Starts ``sim_node``, ``recorder_node`` and ``sweep_node`` as three processes on a private ROS
-domain, exactly as ``ros2 run gear_rig_sim <exe>`` starts them (the executables are looked up in
-the ament index), waits for the sweep to finish, stops the recorder and the sim cleanly, then
-draws ``odte_vs_fm.png`` and converts the bag into a Rerun recording. Everything lands in
-``runs/<timestamp>/``.
+Starts ``sim_node``, ``recorder_node`` and ``sweep_node`` as three processes, exactly as
+``ros2 run gear_rig_sim <exe>`` starts them (the executables are looked up in the ament index),
+waits for the sweep to finish, stops the recorder and the sim cleanly, then draws
+``odte_vs_fm.png`` and converts the bag into a Rerun recording. Everything lands in
+``runs/<timestamp>/``. The ROS domain is ``ROS_DOMAIN_ID`` if it is set, else a private one
+that no other run on this machine holds.
+
+Exit codes: 0 done; 1 the run failed (a node exited with an error, an executable is missing, the
+Rerun conversion failed; the line says which and the node's log tail follows); 2 bad input (an
+option, an --out that cannot be written): nothing is started.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from ..common.files import os_error_text
 from ..common.ros_domain import claim_domain_id, isolated_env
+from ..model.params import ParameterError
 
 QUICK = dict(f_start=1200.0, f_stop=3400.0, ratio=1.02, settle_steps=50_000,
              average_steps=10_000)
 FULL = dict(f_start=1000.0, f_stop=5000.0, ratio=1.01, settle_steps=100_000,
             average_steps=10_000)
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument error is one line, ``demo: error: <what>``, and exit 2 (no usage block)."""
+
+    def error(self, message):
+        self.exit(2, f'{self.prog}: error: {message}\n')
+
+
+def choose_domain(environ=None):
+    """``(domain id, lock or None, how)``: the user's ROS_DOMAIN_ID if set, else a private one
+    (claimed until the lock is closed)."""
+    environ = os.environ if environ is None else environ
+    given = environ.get('ROS_DOMAIN_ID', '').strip()
+    if given:
+        if not given.isdigit() or not 0 <= int(given) <= 232:
+            raise ParameterError('ROS_DOMAIN_ID', f'{given!r} is not a domain id (0..232)')
+        return int(given), None, 'from ROS_DOMAIN_ID'
+    domain, lock = claim_domain_id()
+    return domain, lock, 'private (ROS_DOMAIN_ID unset)'
+
+
+def check_grid(grid: dict) -> None:
+    """The sweep's own checks (batch_sweep's validator), so bad grid options fail before any
+    process starts. Raises ParameterError."""
+    from ..sweep.runner import SweepSpec
+    SweepSpec(f_start=grid['f_start'], f_stop=grid['f_stop'], ratio=grid['ratio'],
+              direction='updown', settle_steps=grid['settle_steps'],
+              average_steps=grid['average_steps']).check()
+
+
+def make_run_dir(parent: str) -> Path:
+    """Create ``<parent>/<timestamp>``; ParameterError('out', ...) if it cannot be."""
+    run_dir = Path(parent).resolve() / time.strftime('%Y%m%d-%H%M%S')
+    try:
+        run_dir.mkdir(parents=True, exist_ok=False)
+    except FileExistsError:
+        raise ParameterError('out', f'{run_dir} exists already (another run this second?)') \
+            from None
+    except OSError as exc:
+        raise ParameterError('out', f'cannot create {run_dir}: {os_error_text(exc)}') from None
+    return run_dir
 
 
 def executable(name: str) -> str:
@@ -110,7 +160,12 @@ def start_sweep_once_recorded(domain: int, topics, recorder: str = 'recorder_nod
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog='demo', description=__doc__.splitlines()[0])
+    ap = OneLineParser(
+        prog='demo', description=__doc__.splitlines()[0] + ' Runs on the ROS domain '
+        'ROS_DOMAIN_ID if it is set, else on a private one.',
+        epilog='exit codes: 0 done; 1 the run failed (a node exited with an error, an '
+        'executable is missing, the Rerun conversion failed); 2 bad input (an option, an --out '
+        'that cannot be written, a bad ROS_DOMAIN_ID): nothing is started')
     ap.add_argument('--full', action='store_true',
                     help='the paper grid: 1000-5000 Hz, ratio 1.01, windows 1e5/1e4 steps')
     ap.add_argument('--out', default='runs', help='parent folder of the run folder')
@@ -126,15 +181,25 @@ def main(argv=None) -> int:
         if getattr(args, k) is not None:
             grid[k] = getattr(args, k)
 
-    run_dir = Path(args.out).resolve() / time.strftime('%Y%m%d-%H%M%S')
-    run_dir.mkdir(parents=True, exist_ok=False)
-    domain, lock = claim_domain_id()
+    try:
+        check_grid(grid)
+        domain, lock, how = choose_domain()
+    except ParameterError as exc:
+        print(f'demo: error: {exc.name}: {exc.reason}', file=sys.stderr)
+        return 2
+    try:
+        run_dir = make_run_dir(args.out)
+    except ParameterError as exc:
+        if lock is not None:
+            lock.close()
+        print(f'demo: error: {exc.name}: {exc.reason}', file=sys.stderr)
+        return 2
     env = isolated_env(domain)
     env.setdefault('ROS_LOG_DIR', str(run_dir / 'logs' / 'ros'))
     t0 = time.monotonic()
     print(f'demo: {args.clutch_config}, excitation {args.excitation}, '
           f'{grid["f_start"]:g}-{grid["f_stop"]:g} Hz ratio {grid["ratio"]:g}, windows '
-          f'{grid["settle_steps"]}/{grid["average_steps"]} steps, ROS domain {domain}')
+          f'{grid["settle_steps"]}/{grid["average_steps"]} steps, ROS domain {domain} ({how})')
     print(f'demo: run folder {run_dir}')
     bag = run_dir / 'bag'
     procs = []
@@ -174,9 +239,10 @@ def main(argv=None) -> int:
     finally:
         for p in reversed(procs):
             p.stop()
-        lock.close()
+        if lock is not None:
+            lock.close()
     if code != 0:
-        return code
+        return 1
     print(f'demo: sweep done in {time.monotonic() - t0:.1f} s')
     from ..sweep.results import read_csv
     from ..viz.plots import plot_odte
@@ -186,7 +252,8 @@ def main(argv=None) -> int:
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     summary = summary.get('summary', summary)
     plot_odte(rows, summary, run_dir / 'odte_vs_fm.png',
-              title=f'{args.clutch_config}, excitation {args.excitation}: ODTE, up and down sweeps')
+              title=f'{args.clutch_config}, excitation {args.excitation}: ODTE, up and down '
+                    'sweeps')
     rrd = run_dir / 'rig.rrd'
     if not args.no_rrd and Path(executable('replay')).exists():
         r = subprocess.run([executable('replay'), str(bag), '-o', str(rrd),
