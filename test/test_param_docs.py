@@ -18,3 +18,23 @@ def test_config_yaml_loads_as_ros_parameters_with_every_default():
     assert list(loaded) == [p.name for p in PARAMETERS]
     for p in PARAMETERS:
         assert loaded[p.name] == p.default and type(loaded[p.name]) is p.type, p.name
+
+
+def test_a_description_and_its_reinit_note_are_not_run_together():
+    """The note a re-initialising parameter gets is joined with punctuation, not run on as a
+    second sentence ("... CB both Re-initialises ...")."""
+    for p in PARAMETERS:
+        [row] = [r for r in param_docs.render_table().splitlines() if r.startswith(f'| `{p.name}`')]
+        cell = row.rstrip(' |').rsplit(' | ', 1)[1]
+        assert cell.startswith(p.description)
+        rest = cell[len(p.description):]
+        assert (rest == '') != p.reinit, p.name
+        assert not rest or rest[0] in ';,.', (p.name, cell)
+    assert any(p.reinit for p in PARAMETERS)
+
+
+def test_render_table_takes_any_table():
+    from gear_rig_sim.bag.settings import PARAMETERS as RECORDER
+    text = param_docs.render_table(RECORDER)
+    assert [r.split(' | ')[0][3:-1] for r in text.splitlines()[2:]] == [p.name for p in RECORDER]
+    assert param_docs.render_table() == param_docs.render_table(PARAMETERS)
