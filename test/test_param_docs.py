@@ -38,3 +38,13 @@ def test_render_table_takes_any_table():
     text = param_docs.render_table(RECORDER)
     assert [r.split(' | ')[0][3:-1] for r in text.splitlines()[2:]] == [p.name for p in RECORDER]
     assert param_docs.render_table() == param_docs.render_table(PARAMETERS)
+
+
+def test_every_test_named_in_the_reliability_table_exists():
+    import re
+    root = param_docs.ROOT
+    text = (root / 'docs' / 'reliability.md').read_text()
+    named = re.findall(r'`(test/[\w/]+\.py)::(\w+)`', text)
+    assert named
+    for path, name in named:
+        assert re.search(rf'^def {name}\(', (root / path).read_text(), re.M), f'{path}::{name}'
