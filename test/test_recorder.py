@@ -468,9 +468,9 @@ def test_a_publisher_type_that_is_not_the_jazzy_one_is_recorded_without_a_schema
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import String
     from gear_rig_sim.bag import msgdefs
-    from gear_rig_sim.nodes import recorder_node
+    from gear_rig_sim.nodes import recorder_topics
     real = msgdefs.type_hash('std_msgs/msg/String')
-    monkeypatch.setattr(recorder_node, 'type_hash', lambda name: 'RIHS01_' + '0' * 64)
+    monkeypatch.setattr(recorder_topics, 'type_hash', lambda name: 'RIHS01_' + '0' * 64)
     pub_node = rclpy.create_node('other_distro', context=rclpy_context)
     pub = pub_node.create_publisher(String, '/x', 10)
     rec = make_recorder(rclpy_context, tmp_path / 'bag', topics=['/x'], discovery_period=0.1,
@@ -504,15 +504,15 @@ def test_unknown_type_missing_topic_and_incompatible_qos_warn_and_recording_goes
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
-    from gear_rig_sim.nodes import recorder_node
+    from gear_rig_sim.nodes import recorder_topics
 
-    real_import = recorder_node.import_message_type
+    real_import = recorder_topics.import_message_type
 
     def no_std_string(type_name):           # as if std_msgs/msg/String were not installed
         if type_name == 'std_msgs/msg/String':
             raise ModuleNotFoundError("No module named 'std_msgs.msg.String'")
         return real_import(type_name)
-    monkeypatch.setattr(recorder_node, 'import_message_type', no_std_string)
+    monkeypatch.setattr(recorder_topics, 'import_message_type', no_std_string)
 
     pub_node = rclpy.create_node('fake_publisher', context=rclpy_context)
     js = pub_node.create_publisher(JointState, '/joint_states', 10)
@@ -536,7 +536,7 @@ def test_unknown_type_missing_topic_and_incompatible_qos_warn_and_recording_goes
         text.publish(String(data='hello'))
     assert spin_until(ex, lambda: rec.topics['/joint_states'].count == 20
                       and rec.topics['/joint_states'].incompatible > 0
-                      and '/not_published' in rec._warned_missing, TIMEOUT)
+                      and '/not_published' in rec._subs.warned_missing, TIMEOUT)
     summary = rec.close()
     err = capfd.readouterr().err
     assert 'not recording /sweep/status: its type std_msgs/msg/String is not installed' in err

@@ -4,8 +4,9 @@ Every subscription is ``raw=True``: the serialized CDR bytes go straight into th
 (:mod:`gear_rig_sim.bag.writer`); nothing is deserialized on the hot path. Each topic's schema
 and type hash come from rosbags' Jazzy typestore (:mod:`gear_rig_sim.bag.msgdefs`).
 
-This module is the ROS side: parameters (the table in :mod:`gear_rig_sim.bag.settings`), topic
-discovery and subscriptions, timers and ``/diagnostics``. What is not ROS lives in the bag
+This module is the ROS side: parameters (the table in :mod:`gear_rig_sim.bag.settings`), timers,
+the hot path and ``/diagnostics``; topic discovery and the subscriptions are
+:mod:`.recorder_topics`. What is not ROS lives in the bag
 layer and is tested there: how a topic's log time is read from its bytes and its drops counted
 (:mod:`gear_rig_sim.bag.topics`), the reorder buffer and the bag's time origin
 (:mod:`gear_rig_sim.bag.timeline`), and what happens on a full disk or another storage fault
@@ -16,73 +17,34 @@ output that cannot be created), 4 a storage fault stopped the recording (summary
 """
 from __future__ import annotations
 
-import importlib
 import signal
 import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
 from .. import bag as bagmod
-from ..bag.msgdefs import first_field_is_time, message_definition, split_type_name, type_hash
-from ..bag.qos import qos_dict
 from ..bag.settings import PARAMETERS, make_config
 from ..bag.summary import LOG_TIME_RULE, write_summary
 from ..bag.timeline import LogTimeline
-from ..bag.topics import (MODE_CHECKED_STAMP, MODE_DTE_BATCH, MODE_NAMES, MODE_SIM_NOW,
-                          MODE_TRUSTED_STAMP, TopicState)
-
-__all__ = ['MODE_CHECKED_STAMP', 'MODE_DTE_BATCH', 'MODE_SIM_NOW', 'MODE_TRUSTED_STAMP',
-           'RecorderNode', 'TopicState', 'main']
+from ..bag.topics import (MODE_CHECKED_STAMP, MODE_DTE_BATCH, MODE_SIM_NOW, MODE_TRUSTED_STAMP,
+                          TopicState)
 from ..bag.writer import StorageFault
 from ..common.cdr import stamp_ns
 from ..common.files import os_error_text
-from ..common.interface import CLOCK, DIAGNOSTICS
+from ..common.interface import DIAGNOSTICS
 from ..model.params import ParameterError
+from .recorder_topics import TopicSubscriptions, import_message_type, qos_to_dict
 from .ros_params import declare_table
 from .startup import run_node
+
+__all__ = ['MODE_CHECKED_STAMP', 'MODE_DTE_BATCH', 'MODE_SIM_NOW', 'MODE_TRUSTED_STAMP',
+           'RecorderNode', 'TopicState', 'import_message_type', 'main', 'qos_to_dict']
 
 NODE_NAME = 'recorder_node'
 DRAIN_MAX = 256               # queued messages taken per callback, see _drain_subscription
 EXIT_STORAGE_FAULT = 4
-
-
-def import_message_type(type_name: str):
-    """The Python class of 'pkg/msg/Type' (the type support a subscription needs, even a raw
-    one); raises ImportError/AttributeError if not installed."""
-    pkg, name = split_type_name(type_name)
-    return getattr(importlib.import_module(f'{pkg}.msg'), name)
-
-
-def qos_to_dict(qos: QoSProfile) -> dict:
-    def duration(d):
-        ns = d.nanoseconds
-        return {'sec': ns // 1_000_000_000, 'nsec': ns % 1_000_000_000}
-    return qos_dict(
-        history=qos.history.name.lower(), depth=qos.depth,
-        reliability=qos.reliability.name.lower(), durability=qos.durability.name.lower(),
-        deadline=duration(qos.deadline), lifespan=duration(qos.lifespan),
-        liveliness=qos.liveliness.name.lower(),
-        liveliness_lease_duration=duration(qos.liveliness_lease_duration),
-        avoid_ros_namespace_conventions=qos.avoid_ros_namespace_conventions)
-
-
-def subscription_qos(publishers, min_depth: int) -> tuple[QoSProfile, bool]:
-    """What ``ros2 bag record`` subscribes with: reliable if every publisher is, transient local
-    if every publisher is, depth ``max(min_depth, publisher depths)``; and whether reliable."""
-    reliable = all(pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE
-                   for pub in publishers)
-    latched = all(pub.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                  for pub in publishers)
-    depth = max([min_depth] + [pub.qos_profile.depth for pub in publishers])
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE
-    ), reliable
 
 
 class RecorderNode(Node):
@@ -103,18 +65,18 @@ class RecorderNode(Node):
                              'log_time': 'sim time (see docs/recording.md)'})
         except bagmod.BagError as exc:
             raise ParameterError('output', str(exc)) from None
-        self._topics: dict[str, TopicState] = {}
-        self._ignored: dict[str, str] = {}       # topic -> reason (unknown type, ...)
-        self._warned_missing: set[str] = set()
         self._tolerance_ns = int(p['stamp_tolerance'] * 1e9)
-        self._started = time.monotonic()
         self._closed = False
         self._summary = None
         self.fault: StorageFault | None = None   # set once a write fails; the run then ends
         self._not_written = 0                     # messages received but not in the bag
         self._timeline = LogTimeline(self._write, p['reorder_window'])
         self._drain = True
-        self._clock_only = None   # /clock kept for timekeeping when not recorded
+        self._subs = TopicSubscriptions(
+            self, cfg, self.bag, make_callback=self._make_callback, on_clock=self._on_clock_only,
+            on_stream=self._timeline.add_stream, on_fault=self._storage_failed)
+        self._topics = self._subs.topics
+        self._ignored = self._subs.ignored
         self._diag_pub = None
         if p['diagnostics_period'] > 0:
             self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
@@ -130,127 +92,10 @@ class RecorderNode(Node):
             + (', and every other discovered topic' if p['all_topics'] else ''))
         self.discover()
 
-    # ------------------------------------------------------------------ discovery
-    def _wanted(self, name: str) -> bool:
-        cfg = self._cfg
-        if name in cfg.requested:
-            return True
-        if name in cfg.exclude:
-            return False
-        if cfg['all_topics']:
-            return True
-        return any(name.startswith(x) for x in cfg.prefixes)
-
     def discover(self):
         """Subscribe to every wanted topic that has a publisher and is not recorded yet."""
-        if self._closed or self.fault is not None:
-            return
-        graph = dict(self.get_topic_names_and_types())
-        for name, types in graph.items():
-            if name in self._topics:
-                st = self._topics[name]
-                st.single_publisher = self.count_publishers(name) == 1
-                continue
-            if name in self._ignored or not self._wanted(name):
-                continue
-            publishers = self.get_publishers_info_by_topic(name)
-            if not publishers:
-                continue
-            if len(set(types)) > 1:
-                self.get_logger().warning(
-                    f'topic {name} is published with several types {types}; recording '
-                    f'{types[0]} only')
-            self._subscribe(name, types[0], publishers)
-        if CLOCK not in self._topics and self._clock_only is None and CLOCK in graph:
-            # /clock is needed for the log time even when it is not recorded
-            from rosgraph_msgs.msg import Clock
-            self._clock_only = self.create_subscription(
-                Clock, CLOCK, self._on_clock_only, QoSProfile(depth=100), raw=True)
-        elapsed = time.monotonic() - self._started
-        if elapsed >= self._cfg['no_publisher_warning']:
-            for name in self._cfg.requested:
-                if (name not in self._topics and name not in self._ignored
-                        and name not in self._warned_missing):
-                    self._warned_missing.add(name)
-                    self.get_logger().warning(
-                        f'requested topic {name} has no publisher after {elapsed:.1f} s; still '
-                        'recording the others, and it will be recorded if a publisher appears')
-
-    def _schema(self, name, type_name, publishers) -> tuple[str, str]:
-        """The schema text and type hash to record ``name`` with ('' text: raw CDR only)."""
-        log = self.get_logger()
-        offered_hash = str(publishers[0].topic_type_hash) if publishers else ''
-        if not offered_hash.startswith('RIHS01_'):
-            offered_hash = ''
-        try:
-            definition, rihs01 = message_definition(type_name), type_hash(type_name)
-        except bagmod.BagError as exc:
-            log.warning(f'{name}: {exc}; recording it without a schema (readers will get raw '
-                        'CDR bytes only)')
-            return '', offered_hash
-        if offered_hash and offered_hash != rihs01:
-            log.warning(f'{name}: the publisher\'s {type_name} (type hash {offered_hash}) is not '
-                        f'the ROS 2 Jazzy one ({rihs01}); recording it without a schema (readers '
-                        'will get raw CDR bytes only)')
-            return '', offered_hash
-        return definition, rihs01
-
-    def _subscribe(self, name, type_name, publishers):
-        log = self.get_logger()
-        try:
-            msg_class = import_message_type(type_name)
-        except (ImportError, AttributeError, bagmod.BagError) as exc:
-            self._ignored[name] = f'unknown type {type_name} ({exc})'
-            log.warning(f'not recording {name}: its type {type_name} is not installed here '
-                        f'({type(exc).__name__}: {exc}); recording the other topics')
-            return
-        definition, rihs01 = self._schema(name, type_name, publishers)
-        qos, reliable = subscription_qos(publishers, self._cfg['qos_depth'])
-        if name == self._cfg.dte_topic and type_name == 'std_msgs/msg/Float64MultiArray':
-            mode = MODE_DTE_BATCH
-        elif first_field_is_time(type_name):
-            mode = MODE_TRUSTED_STAMP if name in self._cfg.trusted else MODE_CHECKED_STAMP
-        else:
-            mode = MODE_SIM_NOW
-        try:
-            index = self.bag.add_topic(name, type_name, definition,
-                                       [qos_to_dict(pub.qos_profile) for pub in publishers],
-                                       rihs01)
-        except StorageFault as fault:
-            self._storage_failed(fault)
-            return
-        st = TopicState(name, type_name, index, mode)
-        st.single_publisher = len(publishers) == 1
-        callback = self._make_callback(st)
-
-        def on_incompatible(event, st=st):
-            st.incompatible += 1
-            log.warning(f'a publisher on {name} offers QoS incompatible with the recorder '
-                        f'(policy {event.last_policy_kind}); its messages are NOT recorded')
-
-        def on_lost(event, st=st):
-            st.dds_lost += event.total_count_change
-            log.warning(f'{name}: DDS reports {event.total_count_change} lost message(s) '
-                        f'({event.total_count} so far)')
-
-        try:
-            st.subscription = self.create_subscription(
-                msg_class, name, callback, qos, raw=True,
-                event_callbacks=SubscriptionEventCallbacks(incompatible_qos=on_incompatible,
-                                                           message_lost=on_lost))
-        except UnsupportedEventTypeError:
-            st.subscription = self.create_subscription(
-                msg_class, name, callback, qos, raw=True,
-                event_callbacks=SubscriptionEventCallbacks(incompatible_qos=on_incompatible))
-        if self._clock_only is not None and name == CLOCK:
-            self.destroy_subscription(self._clock_only)
-            self._clock_only = None
-        self._topics[name] = st
-        if st.sim_time_source:
-            self._timeline.add_stream(index)      # hold the watermark until it speaks
-        log.info(f'recording {name} [{type_name}] ({len(publishers)} publisher(s), '
-                 f'{"reliable" if reliable else "best effort"}, depth {qos.depth}, '
-                 f'log time: {MODE_NAMES[mode]})')
+        if not self._closed and self.fault is None:
+            self._subs.discover()
 
     # ------------------------------------------------------------------ hot path
     def _on_clock_only(self, data):
@@ -361,13 +206,13 @@ class RecorderNode(Node):
         return dict(self._ignored)
 
     def missing_topics(self) -> list:
-        return [t for t in self._cfg.requested if t not in self._topics]
+        return self._subs.missing()
 
     def publish_diagnostics(self):
         if self._diag_pub is None or self._closed:
             return
         drops = self.drops
-        missing = [t for t in self.missing_topics() if t in self._warned_missing]
+        missing = [t for t in self.missing_topics() if t in self._subs.warned_missing]
         status = DiagnosticStatus()
         status.name = f'{self.get_name()}: recording'
         status.hardware_id = str(self.bag_path)
@@ -452,10 +297,7 @@ class RecorderNode(Node):
         if self._closed:
             return self._summary
         self._closed = True
-        for st in self._topics.values():
-            if st.subscription is not None:
-                self.destroy_subscription(st.subscription)
-                st.subscription = None
+        self._subs.close()
         if self.fault is None:
             self._timeline.release(everything=True)
         if self.fault is None:
