@@ -468,9 +468,9 @@ def test_a_publisher_type_that_is_not_the_jazzy_one_is_recorded_without_a_schema
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import String
     from gear_rig_sim.bag import msgdefs
-    from gear_rig_sim.nodes import recorder_node
+    from gear_rig_sim.nodes import recorder_topics
     real = msgdefs.type_hash('std_msgs/msg/String')
-    monkeypatch.setattr(recorder_node, 'type_hash', lambda name: 'RIHS01_' + '0' * 64)
+    monkeypatch.setattr(recorder_topics, 'type_hash', lambda name: 'RIHS01_' + '0' * 64)
     pub_node = rclpy.create_node('other_distro', context=rclpy_context)
     pub = pub_node.create_publisher(String, '/x', 10)
     rec = make_recorder(rclpy_context, tmp_path / 'bag', topics=['/x'], discovery_period=0.1,
@@ -504,15 +504,15 @@ def test_unknown_type_missing_topic_and_incompatible_qos_warn_and_recording_goes
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
-    from gear_rig_sim.nodes import recorder_node
+    from gear_rig_sim.nodes import recorder_topics
 
-    real_import = recorder_node.import_message_type
+    real_import = recorder_topics.import_message_type
 
     def no_std_string(type_name):           # as if std_msgs/msg/String were not installed
         if type_name == 'std_msgs/msg/String':
             raise ModuleNotFoundError("No module named 'std_msgs.msg.String'")
         return real_import(type_name)
-    monkeypatch.setattr(recorder_node, 'import_message_type', no_std_string)
+    monkeypatch.setattr(recorder_topics, 'import_message_type', no_std_string)
 
     pub_node = rclpy.create_node('fake_publisher', context=rclpy_context)
     js = pub_node.create_publisher(JointState, '/joint_states', 10)
@@ -536,7 +536,7 @@ def test_unknown_type_missing_topic_and_incompatible_qos_warn_and_recording_goes
         text.publish(String(data='hello'))
     assert spin_until(ex, lambda: rec.topics['/joint_states'].count == 20
                       and rec.topics['/joint_states'].incompatible > 0
-                      and '/not_published' in rec._warned_missing, TIMEOUT)
+                      and '/not_published' in rec._subs.warned_missing, TIMEOUT)
     summary = rec.close()
     err = capfd.readouterr().err
     assert 'not recording /sweep/status: its type std_msgs/msg/String is not installed' in err
@@ -823,11 +823,22 @@ def test_rerun_mcap_convert_of_a_recorded_bag_plots_with_names_on_a_duration_tim
     assert names['/clutch_engaged/position'] == ['clutch_in', 'clutch_out']
 
 
-def test_docs_list_every_recorder_parameter():
-    from gear_rig_sim.nodes.recorder_node import PARAMETERS
+def test_the_recorder_declares_exactly_its_table_and_the_docs_render_it(rclpy_context, tmp_path):
+    from gear_rig_sim.bag.settings import PARAMETERS
+    from gear_rig_sim.cli import param_docs
+    rec = make_recorder(rclpy_context, tmp_path / 'bag', diagnostics_period=0.0)
+    try:
+        own = {'use_sim_time', 'start_type_description_service'}
+        declared = {n for n in rec._parameters if n not in own}
+        assert declared == {p.name for p in PARAMETERS}
+        for p in PARAMETERS:
+            d = rec.describe_parameter(p.name)
+            assert d.read_only, p.name
+    finally:
+        rec.close()
+        rec.destroy_node()
     doc = (Path(__file__).resolve().parents[1] / 'docs' / 'recording.md').read_text()
-    missing = [name for name, _, _ in PARAMETERS if f'| `{name}` |' not in doc]
-    assert not missing, f'docs/recording.md does not document {missing}'
+    assert param_docs.render_table(PARAMETERS) in doc
 
 
 def test_all_topics_records_what_is_discovered_except_the_excluded(rclpy_context, tmp_path):
@@ -868,3 +879,247 @@ def test_recorder_refuses_an_existing_output_and_a_bad_compression(ros_env, tmp_
         [str(installed_executable('recorder_node')), '--ros-args', '-p',
          f'output:={tmp_path / "taken"}'], env=ros_env, capture_output=True, text=True,
         timeout=30).stderr
+
+
+@pytest.fixture(scope='module')
+def bad_inputs(tmp_path_factory):
+    d = tmp_path_factory.mktemp('bad_inputs')
+    (d / 'regular').write_text('x')
+    (d / 'wrong_key.yaml').write_text('recorder_nod:\n  ros__parameters:\n    chunk_size: 4096\n')
+    (d / 'unknown.yaml').write_text('recorder_node:\n  ros__parameters:\n    chunk_sise: 4096\n')
+    (d / 'malformed.yaml').write_text('recorder_node: [\n')
+    return d
+
+
+# (what the user gives, what the one line must name)
+BAD_INPUTS = [
+    (['-p', 'chunk_size:=0'], 'chunk_size: 0 must be >= 1024'),
+    (['-p', 'chunk_size:=abc'], 'chunk_size: expected an integer'),
+    (['-p', 'f_strat:=1'], 'f_strat: unknown parameter'),
+    (['-p', 'compression:=bzip2'], 'compression:'),
+    (['-p', 'reorder_window:=-1.0'], 'reorder_window:'),
+    (['--params-file', '{d}/wrong_key.yaml'], 'wrong_key.yaml: has no section for /recorder_node'),
+    (['--params-file', '{d}/unknown.yaml'], 'chunk_sise: unknown parameter'),
+    (['--params-file', '{d}/malformed.yaml'], 'malformed.yaml: not valid YAML'),
+    (['--params-file', '{d}/missing.yaml'], 'missing.yaml: No such file'),
+    (['-p', 'output:={d}/regular/bag'], 'output: cannot create'),     # under a regular file
+    (['-p', 'output:=/proc/gear_rig_sim_bag'], 'output: cannot create'),   # not writable
+    (['-p', 'output:={d}/regular'], 'output: '),                    # an existing file
+]
+
+
+@pytest.mark.parametrize('args,named', BAD_INPUTS, ids=[a[-1].split('/')[-1] for a, _ in BAD_INPUTS])
+def test_bad_input_exits_2_with_one_line_naming_it(ros_env, bad_inputs, tmp_path, args, named):
+    args = [a.format(d=bad_inputs) for a in args]
+    if not any(a.startswith('output:=') for a in args):
+        args = ['-p', f'output:={tmp_path / "bag"}'] + args
+    result = subprocess.run([str(installed_executable('recorder_node')), '--ros-args', *args],
+                            env=ros_env, capture_output=True, text=True, timeout=30)
+    assert result.returncode == 2, result.stdout + result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('recorder_node: error: '), result.stderr
+    assert named in lines[0], lines[0]
+    assert 'Traceback' not in result.stdout + result.stderr
+    assert not (tmp_path / 'bag').exists() or not any((tmp_path / 'bag').iterdir())
+
+
+# ------------------------------------------------------------------------------- storage faults
+def run_until_storage_fault(fake_rig, ros_env, out, log_path, *params, preexec_fn=None,
+                            when_recording=None, limit=60_000):
+    """Record the fake rig into ``out`` until the recorder exits; returns (code, stderr)."""
+    args = [str(installed_executable('recorder_node')), '--ros-args', '-p', f'output:={out}',
+            '-p', 'diagnostics_period:=0.1', '-p', 'discovery_period:=0.1',
+            '-p', 'chunk_size:=16384', '-p', 'chunk_interval:=0.0', '-p', 'reorder_window:=0.1']
+    for p in params:
+        args += ['-p', p]
+    with open(log_path, 'w') as log, open(f'{log_path}.err', 'w') as err:
+        proc = subprocess.Popen(args, env=ros_env, stdout=log, stderr=err,
+                                preexec_fn=preexec_fn)
+    try:
+        assert fake_rig.wait_subscribed(), Path(f'{log_path}.err').read_text()
+        if when_recording:
+            when_recording()
+        while proc.poll() is None and fake_rig.sent < limit:
+            fake_rig.publish(200)
+            fake_rig.ex.spin_once(timeout_sec=0.005)
+        code = proc.wait(timeout=TIMEOUT)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return code, Path(f'{log_path}.err').read_text()
+
+
+def check_fault_bag(out, errno_name, stderr, ros_env):
+    """Exit 4's promises: one line, summary.json with the reason and the counts, metadata.yaml,
+    and every message the summary counts in the bag readable (rosbags), a prefix of what was
+    sent, in order: at once if the line says the bag is closed and readable, after `recover`
+    if it says that is needed (the last file is then cut at its last whole record)."""
+    lines = [ln for ln in stderr.splitlines() if ln.startswith('recorder_node: error:')]
+    assert len(lines) == 1 and f'({errno_name})' in lines[0], stderr
+    s = json.loads((out / 'summary.json').read_text())
+    fault = s['storage_fault']
+    assert fault['errno'] == errno_name and fault['reason'] and s['closed_cleanly'] is False
+    m = yaml.safe_load((out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert m['message_count'] == s['messages_in_bag']
+    if fault['needs_recover']:
+        assert f'run `recover {out}`' in lines[0]
+        [last] = [f for f in bagmod.mcap_files(out) if not bagmod.has_footer(f)]
+        assert count_messages_in_complete_chunks(last) == sum(
+            x['message_count'] for x in m['files'] if x['path'] == last.name)
+        r = subprocess.run([str(installed_executable('recover')), str(out)], env=ros_env,
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+    else:
+        assert 'closed and readable' in lines[0]
+    msgs, (meta, _) = read_with_rosbags(out)
+    got = [int(m.position[0]) for _, m in msgs['/joint_states']]
+    assert len(got) > 100 and got == list(range(len(got)))
+    assert s['topics']['/joint_states']['in_bag'] == len(got)
+    assert meta.message_count == s['messages_in_bag'] == sum(len(v) for v in msgs.values())
+    for f in bagmod.mcap_files(out):
+        assert bagmod.has_footer(f)
+    return s
+
+
+def test_a_file_size_limit_stops_the_recorder_with_exit_4_and_a_readable_bag(
+        fake_rig, ros_env, tmp_path):
+    import resource
+    out = tmp_path / 'bag'
+
+    def limit():      # what `ulimit -f` does; the write beyond it raises SIGXFSZ and EFBIG
+        resource.setrlimit(resource.RLIMIT_FSIZE, (300_000, 300_000))
+    code, stderr = run_until_storage_fault(fake_rig, ros_env, out, tmp_path / 'rec.log',
+                                           preexec_fn=limit)
+    assert code == 4, stderr + (tmp_path / 'rec.log').read_text()
+    s = check_fault_bag(out, 'EFBIG', stderr, ros_env)
+    assert (out / 'bag_0.mcap').stat().st_size <= 300_000
+    assert s['storage_fault']['messages_not_written'] >= s['storage_fault'][
+        'messages_lost_in_writer'] > 0
+
+
+def test_a_split_file_that_cannot_be_created_stops_with_exit_4_and_keeps_the_closed_files(
+        fake_rig, ros_env, tmp_path):
+    out = tmp_path / 'bag'
+
+    def block_next_file():  # root ignores permissions: the next file's name is taken instead
+        assert spin_until(fake_rig.ex, (out / 'bag_0.mcap').exists, TIMEOUT)
+        (out / 'bag_1.mcap').mkdir()
+    code, stderr = run_until_storage_fault(fake_rig, ros_env, out, tmp_path / 'rec.log',
+                                           'max_bag_size:=40000', when_recording=block_next_file)
+    assert code == 4, stderr + (tmp_path / 'rec.log').read_text()
+    s = check_fault_bag(out, 'EISDIR', stderr, ros_env)
+    assert s['files'] == ['bag_0.mcap'] and s['storage_fault']['operation'] == 'split'
+
+
+@pytest.fixture
+def small_filesystem(tmp_path):
+    """A 1 MiB tmpfs (needs root and mount rights; skipped elsewhere)."""
+    mnt = tmp_path / 'small'
+    mnt.mkdir()
+    r = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=1m', 'tmpfs', str(mnt)],
+                       capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f'cannot mount a tmpfs here: {r.stderr.strip()}')
+    yield mnt
+    subprocess.run(['umount', str(mnt)], capture_output=True)
+
+
+def test_a_full_disk_stops_the_recorder_with_exit_4_and_a_readable_bag(
+        fake_rig, ros_env, tmp_path, small_filesystem):
+    out = small_filesystem / 'bag'
+    code, stderr = run_until_storage_fault(fake_rig, ros_env, out, tmp_path / 'rec.log')
+    assert code == 4, stderr + (tmp_path / 'rec.log').read_text()
+    check_fault_bag(out, 'ENOSPC', stderr, ros_env)
+
+
+# ------------------------------------------------------------------------------- time origin
+def test_a_bag_of_a_sim_that_ran_before_the_recorder_starts_at_its_first_sim_stamped_message(
+        rclpy_context, tmp_path):
+    """The sim has run 2 s of sim time and is paused; its /diagnostics (wall-timed) reach the
+    recorder before any sim time does. The bag must still start at the first tick it holds."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from std_srvs.srv import Trigger
+    from gear_rig_sim.nodes.sim_node import SimNode
+    sim = SimNode(context=rclpy_context, parameter_overrides=[
+        Parameter('paused', value=True), Parameter('step_ticks', value=200),
+        Parameter('diagnostics_period', value=0.05)])
+    client = sim.create_client(Trigger, '/sim_node/step')
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(sim)
+
+    def step(ticks):
+        sim.set_parameters([Parameter('step_ticks', value=ticks)])
+        assert spin_until(ex, client.service_is_ready, TIMEOUT)
+        fut = client.call_async(Trigger.Request())
+        assert spin_until(ex, fut.done, TIMEOUT) and fut.result().success
+    step(200)                                   # 2 s of sim time before the recorder exists
+    rec = make_recorder(rclpy_context, tmp_path / 'bag', discovery_period=0.05,
+                        diagnostics_period=0.0, reorder_window=0.1)
+    ex.add_node(rec)
+    try:
+        assert spin_until(ex, lambda: set(ALL_SIM_TOPICS) <= set(rec.topics)
+                          and rec.topics[I.DIAGNOSTICS].count >= 3, TIMEOUT), rec.topics
+        assert rec._timeline.sim_now is None     # only /diagnostics so far: no sim time known
+        step(5)
+        assert spin_until(ex, lambda: rec.topics['/joint_states'].count >= 5, TIMEOUT)
+        spin_until(ex, lambda: False, 0.3)
+        summary = rec.close()
+    finally:
+        ex.shutdown()
+        rec.destroy_node()
+        sim.destroy_node()
+    raw = raw_messages(tmp_path / 'bag')
+    sim_stamped = [t for topic, t, _, _ in raw if topic in RIG + [I.CLOCK]]
+    first = min(sim_stamped)
+    assert first >= 2_000_000_000                # the sim had run 2 s
+    meta = yaml.safe_load((tmp_path / 'bag' / 'metadata.yaml').read_text())[
+        'rosbag2_bagfile_information']
+    start = meta['starting_time']['nanoseconds_since_epoch']
+    assert abs(start - first) <= 10_000_000      # within one tick (1000 steps of 1e-5 s)
+    assert meta['duration']['nanoseconds'] <= 6 * 10_000_000
+    diag = [(t, pub) for topic, t, pub, _ in raw if topic == I.DIAGNOSTICS]
+    assert len(diag) >= 3 and all(t >= start for t, _ in diag)
+    assert summary['start_time_s'] == start / 1e9
+    assert [t for _, t, _, _ in raw] == sorted(t for _, t, _, _ in raw)
+
+
+# ------------------------------------------------------------------------------- recover's edges
+def tree_bytes(d):
+    return {p.name: p.read_bytes() for p in sorted(Path(d).iterdir())}
+
+
+def run_recover(ros_env, path):
+    return subprocess.run([str(installed_executable('recover')), str(path)], env=ros_env,
+                          capture_output=True, text=True, timeout=60)
+
+
+def test_recover_leaves_an_intact_bag_untouched(sim_bag, ros_env, tmp_path):
+    import shutil
+    bag = tmp_path / 'intact'
+    shutil.copytree(sim_bag.out, bag)
+    before = tree_bytes(bag)
+    r = run_recover(ros_env, bag)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.count('\n') == 1 and 'is intact' in r.stdout and 'nothing changed' in r.stdout
+    assert tree_bytes(bag) == before            # same files, same bytes (summary.json too)
+    assert json.loads((bag / 'summary.json').read_text())['closed_cleanly'] is True
+
+
+def test_recover_refuses_a_file_that_is_not_mcap_and_leaves_it_alone(ros_env, tmp_path):
+    bag = tmp_path / 'garbage'
+    bag.mkdir()
+    (bag / 'garbage_0.mcap').write_bytes(bytes(range(256)) * 40)
+    before = tree_bytes(bag)
+    r = run_recover(ros_env, bag)
+    assert r.returncode == 2, r.stdout + r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and 'is not an MCAP file' in lines[0] and 'Traceback' not in r.stderr
+    assert tree_bytes(bag) == before            # not renamed, no metadata.yaml written
+
+
+def test_recover_of_a_path_that_does_not_exist_says_so(ros_env, tmp_path):
+    r = run_recover(ros_env, tmp_path / 'no_such_bag')
+    assert r.returncode == 2
+    assert r.stderr.strip() == f'recover: error: {tmp_path / "no_such_bag"} does not exist'
