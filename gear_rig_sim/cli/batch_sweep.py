@@ -10,10 +10,16 @@ Each sweep writes a CSV (one row per point, the columns of ``sweep.CSV_COLUMNS``
 summary (``analysis.summarize``: jumps, the multi-valued band and peaks, plus every input). With
 ``--case NAME:...`` the files are ``<out-stem>_<NAME>.csv`` and ``.json``.
 
+The cases run on the local process pool (``--jobs``) or, with ``--cluster tcp://HOST:PORT`` or
+``--cluster local:N``, as Dask tasks (``gear_rig_sim.scale``, docs/scale-out.md); either way
+each case's files are written here, as soon as the case is in, and the CSVs are the same bytes.
+
 Exit codes: 0 done; 1 a sweep hit a numerical fault (its rows up to and including the fault row
 are written); 2 bad input or an unwritable output (one line naming it; nothing is written);
+3 a case raised where it ran (its name and the reason on stderr; the other cases are written);
+4 the Dask cluster was lost or not reachable (one line; the cases that finished are written);
 130 interrupted by SIGINT (a single sweep writes the points it finished, marked interrupted in
-the JSON).
+the JSON; several cases write the cases that had finished).
 """
 from __future__ import annotations
 
@@ -35,7 +41,10 @@ from ..response.figures import write_figures
 from ..response.point import AnalysisSettings, class_counts
 from ..response.sidefile import read_side_file, write_side_file
 from ..sweep.results import columns, summary_text, write_csv
-from ..sweep.runner import SweepInterrupted, SweepSpec, run_many, run_sweep
+from ..sweep.runner import SweepInterrupted, SweepSpec, run_case, run_sweep
+from ..scale.backend import (EXIT_CLUSTER_LOST, EXIT_TASK_FAILED, ClusterLost, Interrupted,
+                             TaskError, run_tasks)
+from ..scale.options import EXIT_TEXT, add_cluster_arguments, cluster_from_args
 
 PROG = 'batch_sweep'
 DEFAULT_OUT = 'batch_sweep.csv'
@@ -71,16 +80,13 @@ def _epilog() -> str:
         lines.append(f'  {p.name}{unit} {p.default!r}')
     lines += ['', 'sweep keys for --case: ' + ', '.join(SWEEP_KEYS),
               '', 'exit status: 0 ok, 1 numerical fault (rows so far written), 2 bad input or an '
-              'unwritable output, 130 interrupted (a single sweep writes the points it finished)']
+              'unwritable output, ' + EXIT_TEXT + ', 130 interrupted (a single sweep writes the '
+              'points it finished, several cases the cases that finished)']
     return '\n'.join(lines)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    d = SweepSpec()
-    ap = _Parser(prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
-                 description='Offline up/down speed sweep of the gear rig; writes a CSV of '
-                             'window statistics per point and a JSON summary.',
-                 epilog=_epilog())
+def add_model_arguments(ap) -> None:
+    """The model options (shorthands for --set, and --set), as batch_sweep reads them."""
     # everything is read as text and checked by the parameter table, so that every bad value
     # is reported the same way: "batch_sweep: error: <param>: <reason>"
     m = ap.add_argument_group('model (shorthands for --set)')
@@ -91,6 +97,11 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument('--dt', metavar='S', help='integration step, s (default 1e-5)')
     m.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
                    help='any model parameter, by the names sim_node declares (repeatable)')
+
+
+def add_sweep_arguments(ap) -> None:
+    """The sweep grid and window options."""
+    d = SweepSpec()
     s = ap.add_argument_group('sweep')
     s.add_argument('--f-start', metavar='HZ', help=f'first mesh frequency, Hz (default {d.f_start:g})')
     s.add_argument('--f-stop', metavar='HZ', help=f'last mesh frequency, Hz (default {d.f_stop:g})')
@@ -101,6 +112,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f'steps discarded after each speed change (default {d.settle_steps})')
     s.add_argument('--average-steps', metavar='N',
                    help=f'steps in each measured window (default {d.average_steps})')
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = _Parser(prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
+                 description='Offline up/down speed sweep of the gear rig; writes a CSV of '
+                             'window statistics per point and a JSON summary.',
+                 epilog=_epilog())
+    add_model_arguments(ap)
+    add_sweep_arguments(ap)
     o = ap.add_argument_group('output and cases')
     o.add_argument('--out', metavar='FILE.csv', default=DEFAULT_OUT,
                    help=f'CSV to write (default ./{DEFAULT_OUT})')
@@ -113,6 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument('--jobs', metavar='N',
                    help='processes for --case sweeps (default: one per core); a single '
                         'sweep is sequential by nature (each point starts from the last)')
+    add_cluster_arguments(o)
     a = ap.add_argument_group('response analysis (docs/analysis.md)')
     a.add_argument('--no-analysis', action='store_true',
                    help='leave out the order spectra and response classes: the classic columns '
@@ -366,46 +387,91 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         jobs = plan_jobs(args)
         n_proc = _jobs_count(args.jobs)
+        cluster = cluster_from_args(args, n_proc)
     except ParameterError as exc:
         err.write(f'{PROG}: error: {exc.name}: {exc.reason}\n')
         return 2
+    if len(jobs) > 1 or cluster is not None:
+        return run_jobs(jobs, argv, args.figures, err, cluster=cluster, n_proc=n_proc)
 
+    # one sweep, in this process: a progress line per point, and SIGINT keeps the points done
+    t0 = time.monotonic()
+    bar = _Progress(err)
+    side = [] if jobs[0].spec.analysis is not None else None
     try:
-        t0 = time.monotonic()
-        if len(jobs) == 1:
-            bar = _Progress(err)
-            try:
-                side = [] if jobs[0].spec.analysis is not None else None
-                results = [(run_sweep(jobs[0].spec, progress=bar, side=side), side)]
-            finally:
-                bar.done()
-        else:
-            if _Progress(err).on:
-                err.write(f'{PROG}: running {len(jobs)} cases on '
-                          f'{min(n_proc or os.cpu_count() or 1, len(jobs))} processes\n')
-            results = run_many([j.spec for j in jobs], jobs=n_proc)
-        wall = time.monotonic() - t0
-    except SweepInterrupted as exc:          # one sweep: keep the points it finished
-        results, interrupted = [(exc.rows, exc.side)], True
-        wall = time.monotonic() - t0
-    except KeyboardInterrupt:
-        err.write(f'\n{PROG}: interrupted; no case had finished, nothing written\n')
+        rows, interrupted = run_sweep(jobs[0].spec, progress=bar, side=side), False
+    except SweepInterrupted as exc:
+        rows, side, interrupted = exc.rows, exc.side, True
+    finally:
+        bar.done()
+    wall = time.monotonic() - t0
+    try:
+        summary = _write(jobs[0], rows, side, argv, wall, args.figures, interrupted)
+    except OSError as exc:
+        err.write(f'{PROG}: error: out: cannot write {jobs[0].csv_path} or its companions: '
+                  f'{os_error_text(exc)}\n')
+        return 2
+    _report(jobs[0], rows, summary, err)
+    if interrupted:
         return 130
-    else:
-        interrupted = False
+    return 1 if summary['faults'] else 0
 
-    status = 130 if interrupted else 0
-    for job, (rows, side) in zip(jobs, results):
+
+class _WriteFailed(Exception):
+    def __init__(self, job: _Job, exc: OSError):
+        super().__init__(str(exc))
+        self.job, self.exc = job, exc
+
+
+def run_jobs(jobs: list[_Job], argv: Sequence[str], figures: bool, err, cluster=None,
+             n_proc: int | None = None) -> int:
+    """Run the jobs as tasks (the pool, or Dask with ``cluster``) and write each case as it
+    arrives; the exit status. Each JSON's ``wall_time_s`` is the time from the start of the run
+    to that case's arrival."""
+    t0 = time.monotonic()
+    faults, failed = [], []
+
+    def on_done(i: int, out) -> None:
+        job = jobs[i]
+        if isinstance(out, TaskError):
+            failed.append(job.name)
+            err.write(f'{PROG}: {job.name or "sweep"}: failed where it ran: {out.kind}: '
+                      f'{out.reason}\n')
+            return
+        rows, side = out
         try:
-            summary = _write(job, rows, side, argv, wall, args.figures, interrupted)
+            summary = _write(job, rows, side, argv, time.monotonic() - t0, figures)
         except OSError as exc:
-            err.write(f'{PROG}: error: out: cannot write {job.csv_path} or its companions: '
-                      f'{os_error_text(exc)}\n')
-            return 2
+            raise _WriteFailed(job, exc) from None
         _report(job, rows, summary, err)
-        if summary['faults'] and not interrupted:
-            status = 1
-    return status
+        if summary['faults']:
+            faults.append(job.name)
+
+    if _Progress(err).on:
+        where = (cluster.describe() if cluster is not None else
+                 f'{min(n_proc or os.cpu_count() or 1, len(jobs))} processes')
+        err.write(f'{PROG}: running {len(jobs)} cases on {where}\n')
+    try:
+        run_tasks(run_case, [j.spec for j in jobs], cluster=cluster, jobs=n_proc,
+                  weights=[j.points for j in jobs], on_done=on_done,
+                  log=lambda msg: err.write(f'{PROG}: {msg}\n'), progress_stream=err,
+                  label=PROG)
+    except Interrupted as exc:
+        n = sum(r is not None for r in exc.results)
+        err.write(f'\n{PROG}: interrupted; ' + (f'{n} of {len(jobs)} cases had finished and are '
+                                                 'written\n' if n else
+                                                 'no case had finished, nothing written\n'))
+        return 130
+    except ClusterLost as exc:
+        err.write(f'{PROG}: error: cluster: {exc}\n')
+        return EXIT_CLUSTER_LOST
+    except _WriteFailed as exc:
+        err.write(f'{PROG}: error: out: cannot write {exc.job.csv_path} or its companions: '
+                  f'{os_error_text(exc.exc)}\n')
+        return 2
+    if failed:
+        return EXIT_TASK_FAILED
+    return 1 if faults else 0
 
 
 if __name__ == '__main__':
