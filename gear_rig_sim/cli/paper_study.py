@@ -7,7 +7,9 @@ with a claim-by-claim verdict.
     paper_study --only fig11,fig12 --jobs 2      # just the cases those figures need
     paper_study --report-only                    # re-analyse the CSVs already in --out
 
-Every case is an up-and-down sweep (``sweep.run_many`` over ``sweep.SweepSpec``, in parallel).
+Every case is an up-and-down sweep (``sweep.SweepSpec``), one task each through
+``scale.run_tasks``: on the local process pool (``--jobs``) or on Dask (``--cluster ADDRESS`` or
+``--cluster local:N``, docs/scale-out.md); each case's CSV is written as it arrives.
 Into ``--out`` (default ``runs/paper_study/``) go one CSV per case (``sweep.write_csv``), one PNG
 per figure, ``results.json`` (every number a verdict uses) and ``paper_reproduction.md`` (the
 verdicts). The analysis reads the CSVs back, so every quoted number comes from the files written.
@@ -16,7 +18,10 @@ The study itself is :mod:`gear_rig_sim.study`: the cases (``cases``), the measur
 (``measures``), the claims (``claims*``), the figures (``figures``), the page and results.json
 (``report``) and the running of the cases (``study``). This module only reads the command line.
 
-Exit codes: 0 done (refused or faulted cases are results, reported in the page); 2 bad input.
+Exit codes: 0 done (refused or faulted cases are results, reported in the page); 2 bad input;
+3 a case raised where it ran (named on stderr and in the page; the other cases are written and
+judged); 4 the Dask cluster was lost or not reachable (one line; the CSVs of the cases that
+finished are in DIR, no page); 130 interrupted (the same).
 """
 from __future__ import annotations
 
@@ -36,6 +41,8 @@ from ..study.report import DOC_NAME, write_report
 from ..study.study import Study, run_cases, select_cases
 from ..sweep.grid import PAPER, STUDY_QUICK, sweep_plan
 from ..sweep.runner import SweepSpec
+from ..scale.backend import EXIT_CLUSTER_LOST, EXIT_TASK_FAILED, ClusterLost, Interrupted
+from ..scale.options import EXIT_TEXT, add_cluster_arguments, cluster_from_args
 from .batch_sweep import _number
 
 PROG = 'paper_study'
@@ -47,7 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
         description='Regenerate the paper\'s parametric study (Figs 3-13) from offline up/down '
                     'sweeps and write a claim-by-claim verdict page.',
-        epilog='figures for --only: ' + ', '.join(f'{k} ({v[0]})' for k, v in FIGURES.items()))
+        epilog='figures for --only: ' + ', '.join(f'{k} ({v[0]})' for k, v in FIGURES.items())
+        + '\n\nexit status: 0 done, 2 bad input, ' + EXIT_TEXT + ', 130 interrupted')
     ap.add_argument('--quick', action='store_true',
                     help=f'reduced settings: {STUDY_QUICK.f_start:g}-{STUDY_QUICK.f_stop:g} Hz, '
                          f'ratio {STUDY_QUICK.ratio:g}, settle {STUDY_QUICK.settle_steps}, '
@@ -60,6 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--settle-steps', metavar='N', help=f'default {PAPER.settle_steps}')
     ap.add_argument('--average-steps', metavar='N', help=f'default {PAPER.average_steps}')
     ap.add_argument('--jobs', metavar='N', help='processes (default: one per core)')
+    add_cluster_arguments(ap)
     ap.add_argument('--out', metavar='DIR', default=DEFAULT_OUT, help=f'default {DEFAULT_OUT}/')
     ap.add_argument('--only', metavar='FIG', action='append', default=[],
                     help='only the cases of these figures (fig03..fig13, 3..13, alt; comma '
@@ -100,6 +109,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             jobs = _number('jobs', args.jobs, int)
             if jobs < 1:
                 raise ParameterError('jobs', f'{jobs} must be >= 1')
+        cluster = cluster_from_args(args, jobs)
         if args.report_only:
             # the settings, figures and case statuses of the run that wrote the CSVs
             prev = json.loads((out / 'results.json').read_text())
@@ -129,8 +139,19 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     out.mkdir(parents=True, exist_ok=True)
     if not args.report_only:
-        status, timing = run_cases(cases, settings, out, jobs,
-                                   lambda msg: err.write(f'{PROG}: {msg}\n'))
+        try:
+            status, timing = run_cases(cases, settings, out, jobs,
+                                       lambda msg: err.write(f'{PROG}: {msg}\n'),
+                                       cluster=cluster, progress_stream=err)
+        except Interrupted as exc:
+            n = sum(r is not None for r in exc.results)
+            err.write(f'\n{PROG}: interrupted; the CSVs of the {n} cases that finished are in '
+                      f'{out}, no page written\n')
+            return 130
+        except ClusterLost as exc:
+            err.write(f'{PROG}: error: cluster: {exc}; the CSVs of the cases that finished are '
+                      f'in {out}, no page written\n')
+            return EXIT_CLUSTER_LOST
 
     study = Study(cases, settings, out)
     study.load(status)
@@ -157,9 +178,9 @@ def main(argv: Sequence[str] | None = None) -> int:
               + (f'; sweeps {timing["sweeps_wall_s"]:.1f} s, total {timing["total_wall_s"]:.1f} s'
                  if timing else '') + '\n')
     for n, r in study.results.items():
-        if r['status'] in ('refused', 'fault'):
+        if r['status'] in ('refused', 'fault', 'failed'):
             err.write(f'{PROG}: {n}: {r["status"]}: {r["reason"]}\n')
-    return 0
+    return EXIT_TASK_FAILED if any(r['status'] == 'failed' for r in study.results.values()) else 0
 
 
 if __name__ == '__main__':

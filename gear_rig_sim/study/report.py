@@ -63,10 +63,14 @@ def render_markdown(study: Study, claims: list[dict], info: dict) -> str:
     st = info['status_counts']
     L.append(f'* **Cases**: {st.get("ok", 0)} run, {st.get("fault", 0)} stopped by a numerical '
              f'fault, {st.get("refused", 0)} refused by the parameter check; '
-             f'{sum(v for k, v in st.items() if k not in ("ok", "fault", "refused"))} not run.')
+             + (f'{st["failed"]} failed where they ran (the reasons are in the table); '
+                if st.get('failed') else '')
+             + f'{sum(v for k, v in st.items() if k not in ("ok", "fault", "refused", "failed"))}'
+             ' not run.')
     if t:
         L.append(f'* **Wall time**: {t["sweeps_wall_s"]:.1f} s for the sweeps '
-                 f'({t["cases_run"]} cases on {t["jobs"]} processes, {t["cpu_count"]} cores; load '
+                 f'({t["cases_run"]} cases on {t.get("cluster") or str(t["jobs"]) + " processes"}'
+                 f', {t["cpu_count"]} cores; load '
                  f'average {t["loadavg_before"]:.2f} before the run), {t["total_wall_s"]:.1f} s in '
                  'all up to writing this page.')
     L.append('* Files: one CSV per case, one PNG per figure and `results.json` in '

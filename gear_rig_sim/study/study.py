@@ -15,7 +15,8 @@ from ..common.files import atomic_write
 from ..model.params import ParameterError, model_defaults
 from ..sweep.grid import sweep_plan
 from ..sweep.results import read_csv, write_csv
-from ..sweep.runner import SweepSpec, run_many
+from ..scale.backend import Cluster, TaskError, run_tasks
+from ..sweep.runner import SweepSpec, run_case
 from .cases import READINGS, Case, build_cases
 from .claims import CLAIMS
 from .claims_base import NA, Ctx
@@ -40,11 +41,15 @@ def select_cases(only: list[str]) -> tuple[list[Case], list[str]]:
 
 
 def run_cases(cases: list[Case], settings: dict, out: Path, jobs: int | None,
-              log: Callable[[str], None]) -> tuple[dict, dict]:
-    """Sweep every case up and down on ``jobs`` processes and write ``out/<case>.csv``.
+              log: Callable[[str], None], cluster: Cluster | None = None,
+              progress_stream=None) -> tuple[dict, dict]:
+    """Sweep every case up and down (on ``jobs`` processes, or as Dask tasks on ``cluster``) and
+    write ``out/<case>.csv`` as each case arrives.
 
     A case the parameter check refuses (a clutch stiffness beyond the dt limit) is a result, not
-    an error: it is recorded as refused with the reason. Returns (status by case, timing).
+    an error: it is recorded as refused with the reason; a case that raised where it ran is
+    recorded as failed with the reason. Returns (status by case, timing). SIGINT and a lost
+    cluster raise ``scale.backend.Interrupted`` / ``ClusterLost`` with the finished CSVs on disk.
     """
     status: dict[str, dict] = {}
     specs, runnable = [], []
@@ -60,19 +65,32 @@ def run_cases(cases: list[Case], settings: dict, out: Path, jobs: int | None,
     n_proc = min(jobs or os.cpu_count() or 1, max(len(specs), 1))
     load = os.getloadavg()[0]
     n_pts = len(sweep_plan(settings['f_start'], settings['f_stop'], settings['ratio'], 'updown'))
-    log(f'{len(specs)} up/down sweeps of {n_pts} points on {n_proc} processes'
+    where = cluster.describe() if cluster is not None else f'{n_proc} processes'
+    log(f'{len(specs)} up/down sweeps of {n_pts} points on {where}'
         f'{f" ({len(cases) - len(specs)} refused)" if len(specs) < len(cases) else ""}')
-    t0 = time.monotonic()
-    results = [rows for rows, _ in run_many(specs, jobs=n_proc)] if specs else []
-    sweeps_wall = time.monotonic() - t0
-    for c, rows in zip(runnable, results):
+
+    def on_done(i: int, res) -> None:
+        c = runnable[i]
+        if isinstance(res, TaskError):
+            status[c.name] = {'status': 'failed', 'reason': f'{res.kind}: {res.reason}'}
+            log(f'{c.name}: failed where it ran: {res.kind}: {res.reason}')
+            return
+        rows = res[0]
         path = out / f'{c.name}.csv'
-        atomic_write(path, lambda p, rows=rows: write_csv(rows, p))
+        atomic_write(path, lambda p: write_csv(rows, p))
         faults = [r['status'] for r in rows if r.get('status', 'ok') != 'ok']
         status[c.name] = {'status': 'fault' if faults else 'ok', 'csv': path.name,
                           'reason': faults[0] if faults else ''}
+
+    t0 = time.monotonic()
+    if specs:
+        run_tasks(run_case, specs, cluster=cluster, jobs=n_proc, weights=[n_pts] * len(specs),
+                  on_done=on_done, log=log, progress_stream=progress_stream, label='sweeps')
+    sweeps_wall = time.monotonic() - t0
     timing = {'sweeps_wall_s': sweeps_wall, 'cases_run': len(specs), 'jobs': n_proc,
               'cpu_count': os.cpu_count(), 'loadavg_before': load}
+    if cluster is not None:
+        timing['cluster'] = cluster.describe()
     return status, timing
 
 

@@ -6,10 +6,7 @@ of ``updown`` starts where the up sweep ended, so hysteresis between the branche
 """
 from __future__ import annotations
 
-import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from typing import Callable, Iterable
 
 import numpy as np
@@ -137,13 +134,17 @@ def run_case(spec: SweepSpec) -> tuple[list[dict], list[dict] | None]:
 
 def run_many(specs: Iterable[SweepSpec], jobs: int | None = None
              ) -> list[tuple[list[dict], list[dict] | None]]:
-    """Run independent sweeps in parallel on all cores; :func:`run_case` results in order."""
+    """Run independent sweeps in parallel on all cores; :func:`run_case` results in order.
+
+    The local-pool form of :func:`gear_rig_sim.scale.backend.run_tasks` (which also runs them on
+    Dask and hands each result over as it arrives); a sweep that raises raises here.
+    """
+    from ..scale.backend import TaskError, run_tasks
     specs = list(specs)
     for s in specs:
         s.check()
-    jobs = jobs or os.cpu_count() or 1
-    if jobs == 1 or len(specs) == 1:
-        return [run_case(s) for s in specs]
-    with ProcessPoolExecutor(max_workers=min(jobs, len(specs)),
-                             mp_context=get_context('spawn')) as pool:
-        return list(pool.map(run_case, specs))
+    out = run_tasks(run_case, specs, jobs=jobs)
+    for s, r in zip(specs, out):
+        if isinstance(r, TaskError):
+            raise RuntimeError(f'sweep {s.label or "(unnamed)"} failed: {r.kind}: {r.reason}')
+    return out
