@@ -3,9 +3,16 @@
     continuation --out nc.csv --sweep-csv batch_sweep.csv
     continuation --parameter clutch_stiffness --start 5e3 --stop 5e5 --clutch-config CB \\
         --set mesh_frequency=2500 --out cb_kc.csv
+    continuation --f-start 2000 --f-stop 3000 --case nc:clutch_config=NC \\
+        --case cb:clutch_config=CB,excitation=driver --cluster local:2 --out br.csv
 
 Writes a CSV (one row per orbit), a JSON of special points beside it (same stem) and a PNG
 diagram (``--png``, default the CSV stem). ``docs/orbits.md`` describes method and columns.
+
+Several branches (``--case NAME:KEY=VAL,...``, the syntax of batch_sweep: model parameters and
+``start``/``stop``) run in parallel, one task each, on the local process pool or with
+``--cluster`` on Dask (docs/scale-out.md), and write ``<out-stem>_<NAME>.csv``, ``.json`` and
+``.png`` as each arrives. A single branch runs in this process, or as one task with --cluster.
 """
 from __future__ import annotations
 
@@ -13,14 +20,19 @@ import argparse
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Sequence
 
-from .batch_sweep import UsageError, _model_assignment, _number, _Parser
+from .batch_sweep import CASE_NAME, UsageError, _model_assignment, _number, _Parser
+from ..scale.backend import (EXIT_CLUSTER_LOST, EXIT_TASK_FAILED, ClusterLost, Interrupted,
+                             TaskError, run_tasks)
+from ..scale.options import EXIT_TEXT as CLUSTER_EXIT_TEXT, add_cluster_arguments, \
+    cluster_from_args
 from ..model.params import MODEL_PARAMETERS, ParameterError, parse_assignment
 from ..sweep.results import read_csv
 from ..orbits import output
-from ..orbits.continuation import ContinuationSettings, continue_branch, prepare
+from ..orbits.continuation import ContinuationSettings, continue_branch, prepare, run_branch
 from ..orbits.flow import NOT_CONTINUABLE
 
 PROG = 'continuation'
@@ -28,7 +40,8 @@ DEFAULT_OUT = 'continuation.csv'
 
 EXIT_TEXT = ('exit status: 0 done (also when the branch stopped early: the reason is in the '
              'JSON\'s stop_reason and on stderr); 1 a numerical fault of the kernel (the rows '
-             'so far are written); 2 bad input (nothing is written)')
+             'so far are written); 2 bad input (nothing is written); ' + CLUSTER_EXIT_TEXT +
+             '; 130 interrupted (several cases: the finished ones are written)')
 
 
 def _epilog() -> str:
@@ -78,6 +91,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f'CSV to write (default ./{DEFAULT_OUT}); the JSON goes beside it')
     o.add_argument('--png', metavar='FILE.png', help='diagram (default: the CSV stem .png)')
     o.add_argument('--sweep-csv', metavar='FILE', help='a batch_sweep CSV to overlay')
+    o.add_argument('--case', action='append', default=[], metavar='NAME:KEY=VAL,KEY=VAL',
+                   help='an independent branch: the settings above plus these overrides (model '
+                        'parameters, start, stop); repeatable, run in parallel, written to '
+                        '<out-stem>_<NAME>.csv/.json/.png')
+    o.add_argument('--jobs', metavar='N', help='processes for --case branches (default: one per '
+                                                'core)')
+    add_cluster_arguments(o)
     return ap
 
 
@@ -147,17 +167,69 @@ def _writable(name: str, path: Path) -> None:
         raise ParameterError(name, f'{str(path)!r} is not writable')
 
 
-def _paths(args) -> tuple[Path, Path, Path]:
-    csv_path = Path(args.out)
+def _paths(out: str, png: str | None, case: str | None = None) -> tuple[Path, Path, Path]:
+    csv_path = Path(out)
     if csv_path.suffix.lower() != '.csv':
-        raise ParameterError('out', f'{args.out!r} must end in .csv')
+        raise ParameterError('out', f'{out!r} must end in .csv')
+    png_path = Path(png) if png else csv_path.with_suffix('.png')
+    if case is not None:
+        csv_path = csv_path.with_name(f'{csv_path.stem}_{case}.csv')
+        png_path = png_path.with_name(f'{png_path.stem}_{case}{png_path.suffix or ".png"}')
     json_path = csv_path.with_suffix('.json')
-    png_path = Path(args.png) if args.png else csv_path.with_suffix('.png')
     for name, p in (('out', csv_path), ('out', json_path), ('png', png_path)):
         _writable(name, p)
     if png_path.resolve() in (csv_path.resolve(), json_path.resolve()):
         raise ParameterError('png', 'is the same file as the CSV or the JSON')
     return csv_path, json_path, png_path
+
+
+#: continuation settings a --case may set, besides model parameters
+CASE_KEYS = {'start': float, 'stop': float}
+
+
+class _Branch:
+    def __init__(self, name, values, settings, paths):
+        self.name, self.values, self.settings = name, values, settings
+        self.csv_path, self.json_path, self.png_path = paths
+
+
+def _parse_case(text: str, parameter: str) -> tuple[str, dict, dict]:
+    """``NAME:KEY=VAL,...`` -> (name, model overrides, continuation overrides)."""
+    name, _, body = text.partition(':')
+    name = name.strip()
+    if not CASE_NAME.match(name):
+        raise ParameterError('case', f'{name!r} is not a case name (letters, digits, _ . -)')
+    values, cont = {}, {}
+    for item in filter(None, (x.strip() for x in body.split(','))):
+        key = item.split('=', 1)[0].strip()
+        if key in CASE_KEYS:
+            if '=' not in item:
+                raise ParameterError(key, 'expected KEY=VALUE')
+            cont[key] = _number(key, item.split('=', 1)[1], CASE_KEYS[key])
+        else:
+            k, v = _assignment(item, parameter)
+            if k == parameter:
+                raise ParameterError(k, 'is the continuation parameter; give its range with '
+                                        'start=/stop=, not a value')
+            values[k] = v
+    return name, values, cont
+
+
+def _plan(args, values: dict, settings: ContinuationSettings) -> list[_Branch]:
+    if not args.case:
+        prepare(values, settings)
+        return [_Branch(None, values, settings, _paths(args.out, args.png))]
+    out, seen = [], {}
+    for text in args.case:
+        name, cv, cs = _parse_case(text, settings.parameter)
+        if name in seen:
+            raise ParameterError('case', f'name {name!r} given twice')
+        seen[name] = True
+        v = {**values, **cv}
+        st = replace(settings, **cs)
+        prepare(v, st)
+        out.append(_Branch(name, v, st, _paths(args.out, args.png, name)))
+    return out
 
 
 def _sweep_rows(path: str | None) -> list[dict] | None:
@@ -170,6 +242,29 @@ def _sweep_rows(path: str | None) -> list[dict] | None:
     if not rows or 'mesh_frequency_hz' not in rows[0] or 'odte_m' not in rows[0]:
         raise ParameterError('sweep-csv', f'{path!r} is not a batch_sweep CSV')
     return rows
+
+
+def _report(b: _Branch, result, wall: float, err) -> None:
+    who = f'{PROG}: {b.name}: ' if b.name else f'{PROG}: '
+    kinds: dict[str, int] = {}
+    for sp in result.special_points:
+        kinds[sp['kind']] = kinds.get(sp['kind'], 0) + 1
+    found = ', '.join(f'{k} {n}' for k, n in sorted(kinds.items())) or 'none'
+    err.write(f'{who}wrote {len(result.rows)} orbits to {b.csv_path}, special points to '
+              f'{b.json_path} and the diagram to {b.png_path} ({wall:.1f} s; special points: '
+              f'{found}; stop: {result.stop_reason})\n')
+    for br in result.branches[1:]:
+        err.write(f'{who}branch {br["branch"]} (period {br["period_multiple"]}T, from '
+                  f'{br["source"]}): {br["points"]} orbits; stop: {br["stop_reason"]}\n')
+
+
+def _write(b: _Branch, result, sweep, sweep_csv, argv, wall: float) -> None:
+    output.write_all(result, b.csv_path, b.json_path, b.png_path, sweep,
+                     {'command': [PROG, *argv], 'case': b.name, 'overrides': b.values,
+                      'sweep_csv': sweep_csv, 'wall_time_s': round(wall, 3)}
+                     if b.name else
+                     {'command': [PROG, *argv], 'overrides': b.values,
+                      'sweep_csv': sweep_csv, 'wall_time_s': round(wall, 3)})
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -186,34 +281,66 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         settings = _settings(args)
         values = _values(args, settings.parameter)
-        prepare(values, settings)
-        paths = _paths(args)
+        n_proc = None
+        if args.jobs is not None:
+            n_proc = _number('jobs', args.jobs, int)
+            if n_proc < 1:
+                raise ParameterError('jobs', f'{n_proc} must be >= 1')
+        cluster = cluster_from_args(args, n_proc)
+        branches = _plan(args, values, settings)
         sweep = _sweep_rows(args.sweep_csv)
     except ParameterError as exc:
         err.write(f'{PROG}: error: {exc.name}: {exc.reason}\n')
         return 2
+    if len(branches) > 1 or cluster is not None:
+        return _run_tasks(branches, sweep, args.sweep_csv, argv, err, cluster, n_proc)
+    b = branches[0]
     t0 = time.monotonic()
     try:
-        result = continue_branch(values, settings)
+        result = continue_branch(b.values, b.settings)
     except KeyboardInterrupt:
         err.write(f'\n{PROG}: interrupted; nothing written\n')
         return 130
     wall = time.monotonic() - t0
-    csv_path, json_path, png_path = paths
-    output.write_all(result, csv_path, json_path, png_path, sweep,
-                     {'command': [PROG, *argv], 'overrides': values,
-                      'sweep_csv': args.sweep_csv, 'wall_time_s': round(wall, 3)})
-    kinds: dict[str, int] = {}
-    for sp in result.special_points:
-        kinds[sp['kind']] = kinds.get(sp['kind'], 0) + 1
-    found = ', '.join(f'{k} {n}' for k, n in sorted(kinds.items())) or 'none'
-    err.write(f'{PROG}: wrote {len(result.rows)} orbits to {csv_path}, special points to '
-              f'{json_path} and the diagram to {png_path} ({wall:.1f} s; special points: '
-              f'{found}; stop: {result.stop_reason})\n')
-    for b in result.branches[1:]:
-        err.write(f'{PROG}: branch {b["branch"]} (period {b["period_multiple"]}T, from '
-                  f'{b["source"]}): {b["points"]} orbits; stop: {b["stop_reason"]}\n')
+    _write(b, result, sweep, args.sweep_csv, argv, wall)
+    _report(b, result, wall, err)
     return 1 if result.fault else 0
+
+
+def _run_tasks(branches, sweep, sweep_csv, argv, err, cluster, n_proc) -> int:
+    """Every branch as one task; each written as it arrives. The exit status."""
+    t0 = time.monotonic()
+    faults, failed = [], []
+
+    def on_done(i: int, result) -> None:
+        b = branches[i]
+        if isinstance(result, TaskError):
+            failed.append(b.name)
+            err.write(f'{PROG}: {b.name or "branch"}: failed where it ran: {result.kind}: '
+                      f'{result.reason}\n')
+            return
+        wall = time.monotonic() - t0
+        _write(b, result, sweep, sweep_csv, argv, wall)
+        _report(b, result, wall, err)
+        if result.fault:
+            faults.append(b.name)
+
+    try:
+        run_tasks(run_branch, [(b.values, b.settings) for b in branches], cluster=cluster,
+                  jobs=n_proc, weights=[b.settings.max_points for b in branches],
+                  on_done=on_done, log=lambda msg: err.write(f'{PROG}: {msg}\n'),
+                  progress_stream=err, label=PROG)
+    except Interrupted as exc:
+        n = sum(r is not None for r in exc.results)
+        err.write(f'\n{PROG}: interrupted; {n} of {len(branches)} branches had finished and are '
+                  'written\n')
+        return 130
+    except ClusterLost as exc:
+        err.write(f'{PROG}: error: cluster: {exc}\n')
+        return EXIT_CLUSTER_LOST
+    if failed:
+        return EXIT_TASK_FAILED
+    return 1 if faults else 0
 
 
 if __name__ == '__main__':

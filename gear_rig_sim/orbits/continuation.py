@@ -553,3 +553,10 @@ def continue_branch(values: Mapping[str, Any], settings: ContinuationSettings,
         inputs={'settings': asdict(settings), 'model_values': vals,
                 'steps_per_period': run.spp, 'forcing_mesh_cycles': run.flow.mesh_cycles,
                 'reduced_coordinates': list(chart.names), 'log_parameter': settings.use_log})
+
+
+def run_branch(task: tuple[Mapping[str, Any], ContinuationSettings]) -> ContinuationResult:
+    """One continuation as one task (``scale.run_tasks``): ``(values, settings)`` in, the result
+    out, nothing written where it runs."""
+    values, settings = task
+    return continue_branch(values, settings)
