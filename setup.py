@@ -33,6 +33,7 @@ setup(
             'demo = gear_rig_sim.cli.demo:main',
             'recover = gear_rig_sim.cli.recover:main',
             'continuation = gear_rig_sim.cli.continuation:main',
+            'regime_map = gear_rig_sim.cli.regime_map:main',
         ],
     },
 )
