@@ -222,7 +222,7 @@ def _dashboard(client, local: bool) -> str:
     except Exception:                   # noqa: BLE001 - a scheduler started with --no-dashboard
         link = None
     if not link:
-        return 'dashboard: none (the scheduler runs without one)'
+        return 'dashboard: none (the scheduler reports no HTTP service)'
     note = ''
     if local:
         import importlib.util
