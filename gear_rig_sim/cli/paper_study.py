@@ -7,7 +7,9 @@ with a claim-by-claim verdict.
     paper_study --only fig11,fig12 --jobs 2      # just the cases those figures need
     paper_study --report-only                    # re-analyse the CSVs already in --out
 
-Every case is an up-and-down sweep (``sweep.run_many`` over ``sweep.SweepSpec``, in parallel).
+Every case is an up-and-down sweep (``sweep.SweepSpec``), one task each through
+``scale.run_tasks``: on the local process pool (``--jobs``) or on Dask (``--cluster ADDRESS`` or
+``--cluster local:N``, docs/scale-out.md); each case's CSV is written as it arrives.
 Into ``--out`` (default ``runs/paper_study/``) go one CSV per case (``sweep.write_csv``), one PNG
 per figure, ``results.json`` (every number a verdict uses) and ``paper_reproduction.md`` (the
 verdicts). The analysis reads the CSVs back, so every quoted number comes from the files written.
@@ -19,7 +21,9 @@ The study itself is :mod:`gear_rig_sim.study`: the cases (``cases``), the measur
 Exit codes: 0 done (refused or faulted cases are results, reported in the page); 1 a result file
 could not be written after the sweeps ran (the line names it); 2 bad input: an option, an --out or
 --doc that cannot be written, a --report-only without a readable results.json (nothing is run or
-written).
+written); 3 a case raised where it ran (named on stderr and in the page; the other cases are
+written and judged); 4 the Dask cluster was lost or not reachable (one line; the CSVs of the cases
+that finished are in DIR, no page); 130 interrupted (the same).
 """
 from __future__ import annotations
 
@@ -40,6 +44,8 @@ from ..study.report import DOC_NAME, write_report
 from ..study.study import Study, run_cases, select_cases
 from ..sweep.grid import PAPER, STUDY_QUICK, sweep_plan
 from ..sweep.runner import SweepSpec
+from ..scale.backend import EXIT_CLUSTER_LOST, EXIT_TASK_FAILED, ClusterLost, Interrupted
+from ..scale.options import EXIT_TEXT, add_cluster_arguments, cluster_from_args
 from .batch_sweep import _number
 
 PROG = 'paper_study'
@@ -80,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
         + '\n\nexit codes: 0 done (refused or faulted cases are results, in the page); 1 a '
         'result file could not be written after the sweeps ran; 2 bad input (an option, an '
         '--out or --doc that cannot be written, --report-only without a readable '
-        'results.json): nothing is run or written')
+        'results.json): nothing is run or written; ' + EXIT_TEXT + '; 130 interrupted')
     ap.add_argument('--quick', action='store_true',
                     help=f'reduced settings: {STUDY_QUICK.f_start:g}-{STUDY_QUICK.f_stop:g} Hz, '
                          f'ratio {STUDY_QUICK.ratio:g}, settle {STUDY_QUICK.settle_steps}, '
@@ -93,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--settle-steps', metavar='N', help=f'default {PAPER.settle_steps}')
     ap.add_argument('--average-steps', metavar='N', help=f'default {PAPER.average_steps}')
     ap.add_argument('--jobs', metavar='N', help='processes (default: one per core)')
+    add_cluster_arguments(ap)
     ap.add_argument('--out', metavar='DIR', default=DEFAULT_OUT, help=f'default {DEFAULT_OUT}/')
     ap.add_argument('--only', metavar='FIG', action='append', default=[],
                     help='only the cases of these figures (fig03..fig13, 3..13, alt; comma '
@@ -145,6 +152,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             except OSError as exc:
                 raise ParameterError('doc', f'cannot write {args.doc!r}: '
                                      f'{os_error_text(exc)}') from None
+        cluster = cluster_from_args(args, jobs)
         if args.report_only:
             # the settings, figures and case statuses of the run that wrote the CSVs
             try:
@@ -177,19 +185,32 @@ def main(argv: Sequence[str] | None = None) -> int:
                   'this tool wrote)\n')
         return 2
     try:
-        return _run(args, out, jobs, settings, cases, figs, status, timing, command, t_all)
+        return _run(args, out, jobs, cluster, settings, cases, figs, status, timing, command,
+                    t_all)
     except OSError as exc:
         err.write(f'{PROG}: error: cannot write {exc.filename or out}: {os_error_text(exc)}\n')
         return 1
 
 
-def _run(args, out, jobs, settings, cases, figs, status, timing, command, t_all) -> int:
+def _run(args, out, jobs, cluster, settings, cases, figs, status, timing, command,
+         t_all) -> int:
     err = sys.stderr
 
     out.mkdir(parents=True, exist_ok=True)
     if not args.report_only:
-        status, timing = run_cases(cases, settings, out, jobs,
-                                   lambda msg: err.write(f'{PROG}: {msg}\n'))
+        try:
+            status, timing = run_cases(cases, settings, out, jobs,
+                                       lambda msg: err.write(f'{PROG}: {msg}\n'),
+                                       cluster=cluster, progress_stream=err)
+        except Interrupted as exc:
+            n = sum(r is not None for r in exc.results)
+            err.write(f'\n{PROG}: interrupted; the CSVs of the {n} cases that finished are in '
+                      f'{out}, no page written\n')
+            return 130
+        except ClusterLost as exc:
+            err.write(f'{PROG}: error: cluster: {exc}; the CSVs of the cases that finished are '
+                      f'in {out}, no page written\n')
+            return EXIT_CLUSTER_LOST
 
     study = Study(cases, settings, out)
     study.load(status)
@@ -216,9 +237,9 @@ def _run(args, out, jobs, settings, cases, figs, status, timing, command, t_all)
               + (f'; sweeps {timing["sweeps_wall_s"]:.1f} s, total {timing["total_wall_s"]:.1f} s'
                  if timing else '') + '\n')
     for n, r in study.results.items():
-        if r['status'] in ('refused', 'fault'):
+        if r['status'] in ('refused', 'fault', 'failed'):
             err.write(f'{PROG}: {n}: {r["status"]}: {r["reason"]}\n')
-    return 0
+    return EXIT_TASK_FAILED if any(r['status'] == 'failed' for r in study.results.values()) else 0
 
 
 if __name__ == '__main__':
