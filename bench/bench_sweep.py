@@ -21,7 +21,13 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from gear_rig_sim.sweep.grid import sweep_plan  # noqa: E402
-from gear_rig_sim.sweep.runner import SweepSpec, run_many, run_sweep  # noqa: E402
+from gear_rig_sim.scale.backend import run_tasks  # noqa: E402
+from gear_rig_sim.sweep.runner import SweepSpec, run_case, run_sweep  # noqa: E402
+
+
+def run_many(specs, jobs):
+    """The sweeps on the local process pool, as batch_sweep --case runs them."""
+    return run_tasks(run_case, list(specs), jobs=jobs)
 
 TARGET_S = 15.0
 

@@ -7,7 +7,7 @@ of ``updown`` starts where the up sweep ended, so hysteresis between the branche
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Iterable
+from typing import Callable
 
 import numpy as np
 
@@ -125,26 +125,8 @@ def _run(spec, progress, side, rows) -> list[dict]:
 def run_case(spec: SweepSpec) -> tuple[list[dict], list[dict] | None]:
     """One sweep as one task: its rows, and with analysis the side-file arrays per point.
 
-    The unit of work of :func:`run_many` and of a Dask worker: inputs and outputs are plain
-    data, so a task writes nothing where it runs.
+    The unit of work of :func:`gear_rig_sim.scale.backend.run_tasks`, on the local process pool
+    or a Dask worker: inputs and outputs are plain data, so a task writes nothing where it runs.
     """
     side = [] if spec.analysis is not None else None
     return run_sweep(spec, side=side), side
-
-
-def run_many(specs: Iterable[SweepSpec], jobs: int | None = None
-             ) -> list[tuple[list[dict], list[dict] | None]]:
-    """Run independent sweeps in parallel on all cores; :func:`run_case` results in order.
-
-    The local-pool form of :func:`gear_rig_sim.scale.backend.run_tasks` (which also runs them on
-    Dask and hands each result over as it arrives); a sweep that raises raises here.
-    """
-    from ..scale.backend import TaskError, run_tasks
-    specs = list(specs)
-    for s in specs:
-        s.check()
-    out = run_tasks(run_case, specs, jobs=jobs)
-    for s, r in zip(specs, out):
-        if isinstance(r, TaskError):
-            raise RuntimeError(f'sweep {s.label or "(unnamed)"} failed: {r.kind}: {r.reason}')
-    return out

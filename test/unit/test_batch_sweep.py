@@ -1,12 +1,9 @@
-"""The batch_sweep command: in-process, as the installed console script, and the physics it shows."""
+"""The batch_sweep command in process, and the physics it shows."""
 import io
 import json
 import math
 import os
-import shutil
-import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,15 +24,9 @@ TINY = ['--f-start', '2400', '--f-stop', '2600', '--ratio', '1.05',
 TINY_SPEC = dict(f_start=2400.0, f_stop=2600.0, ratio=1.05, settle_steps=2000, average_steps=1000)
 
 
-def console_script(name):
-    """The console script pip generated for this interpreter's environment."""
-    path = Path(sys.prefix) / 'bin' / name
-    if path.is_file():
-        return str(path)
-    found = shutil.which(name)
-    assert found, f'{name} is not installed: run `make build`'
-    return found
-
+NC_SWEEP = ['--f-start', '2000', '--f-stop', '3200', '--ratio', '1.02',
+            '--settle-steps', '20000', '--average-steps', '5000']
+LINEAR_NC_HZ = 2700.0       # the paper's "around 2700 Hz"; test_model_physics checks it to 2 %
 
 def header(path):
     with open(path) as fh:
@@ -92,22 +83,6 @@ def test_default_output_is_batch_sweep_csv_in_the_working_directory(tmp_path, mo
                                             'batch_sweep_spectra.npz']
     assert [r['direction'] for r in read_csv(tmp_path / 'batch_sweep.csv')] == ['down', 'down']
     assert 'batch_sweep.csv' in capsys.readouterr().err
-
-
-def test_console_script_runs_the_same_sweep_and_exits_2_on_bad_input(tmp_path):
-    exe = console_script('batch_sweep')
-    out = tmp_path / 'sub.csv'
-    done = subprocess.run([exe, *TINY, '--out', str(out)], capture_output=True, text=True,
-                          timeout=120)
-    assert done.returncode == 0, done.stderr
-    assert_rows_equal(read_csv(out), run_sweep(SweepSpec({}, **TINY_SPEC)))
-    bad = tmp_path / 'bad'
-    bad.mkdir()
-    done = subprocess.run([exe, *TINY, '--set', 'backlash=-1', '--out', str(bad / 'x.csv')],
-                          capture_output=True, text=True, timeout=120)
-    assert done.returncode == 2
-    assert done.stderr.startswith('batch_sweep: error: backlash: ')
-    assert os.listdir(bad) == []
 
 
 @pytest.mark.parametrize('args,name', [
@@ -170,13 +145,6 @@ def test_progress_shows_point_frequency_and_odte_on_a_terminal(tmp_path, monkeyp
     text = term.getvalue()
     assert 'point 1/4' in text and 'point 4/4' in text
     assert '2520.0 Hz' in text and 'ODTE ' in text
-
-
-# --- physics: the no-clutch pair across its primary resonance -----------------------------------
-
-NC_SWEEP = ['--f-start', '2000', '--f-stop', '3200', '--ratio', '1.02',
-            '--settle-steps', '20000', '--average-steps', '5000']
-LINEAR_NC_HZ = 2700.0       # the paper's "around 2700 Hz"; test_model_physics checks it to 2 %
 
 
 @pytest.fixture(scope='module')
@@ -273,31 +241,3 @@ def test_an_unwritable_output_is_exit_2_with_one_line(tmp_path, capsys):
     assert main(TINY + ['--out', str(blocker / 'a.csv')]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith('batch_sweep: error: out: ') and len(err.splitlines()) == 1
-
-
-def test_sigint_writes_the_points_it_finished(tmp_path):
-    """A real SIGINT to the console script: the finished points are on disk, exit 130."""
-    import signal
-    import time
-    out = tmp_path / 'long.csv'
-    proc = subprocess.Popen([console_script('batch_sweep'), '--f-start', '1000', '--f-stop',
-                             '5000', '--ratio', '1.001', '--settle-steps', '20000',
-                             '--average-steps', '5000', '--direction', 'up', '--no-analysis',
-                             '--out', str(out)], stderr=subprocess.PIPE, text=True)
-    # interrupt once the process has worked long enough to be past its imports and several
-    # points (CPU time it spent, not a wall-clock guess)
-    import psutil
-    child = psutil.Process(proc.pid)
-    deadline = time.monotonic() + 60
-    while sum(child.cpu_times()[:2]) < 3.0 and time.monotonic() < deadline:
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=30)
-    assert proc.returncode == 130, err
-    rows = read_csv(out)
-    assert len(rows) >= 1
-    ref = run_sweep(SweepSpec({}, 1000.0, float(rows[-1]['mesh_frequency_hz']), 1.001, 'up',
-                              20000, 5000))
-    assert_rows_equal(rows, ref)
-    summary = json.loads(out.with_suffix('.json').read_text())
-    assert summary['outcome'] == 'interrupted' and summary['rows'] == len(rows)

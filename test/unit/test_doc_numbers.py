@@ -1,9 +1,11 @@
 """Numbers quoted in the docs, recomputed from the code that the docs describe."""
 import re
-from pathlib import Path
+
 
 import numpy as np
 import pytest
+
+from helpers import REPO
 
 from gear_rig_sim.model import kernel as K
 from gear_rig_sim.model.gear_pair import GearPair
@@ -11,7 +13,7 @@ from gear_rig_sim.model.rig import Rig
 from gear_rig_sim.sweep.grid import PAPER, sweep_plan
 from gear_rig_sim.sweep.runner import SweepSpec, run_sweep
 
-DOCS = Path(__file__).resolve().parents[1] / 'docs'
+DOCS = REPO / 'docs'
 
 
 def test_the_sweep_docs_example_line_is_what_the_cb_driver_sweep_logs():

@@ -18,7 +18,7 @@ from gear_rig_sim.model.params import ParameterError
 from gear_rig_sim.scale.backend import EXIT_CLUSTER_LOST, EXIT_TASK_FAILED
 from gear_rig_sim.scale.options import parse_cluster
 
-REPO = Path(__file__).resolve().parents[1]
+from helpers import REPO  # noqa: E402
 DASK = str(Path(sys.executable).parent / 'dask')
 
 TINY = ['--f-start', '2400', '--f-stop', '2600', '--ratio', '1.05',
