@@ -1,4 +1,5 @@
-"""Cost of the response analysis: the paper's full NC sweep with and without it, in one run.
+"""
+Cost of the response analysis: the paper's full NC sweep with and without it, in one run.
 
 1. The full sweep of section 3 (1000..5000 Hz at ratio 1.01, up then down: 324 points of 1e5
    settle + 1e4 average steps at dt 1e-5 s, NC without excitation) through ``run_sweep``, then

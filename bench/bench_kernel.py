@@ -1,4 +1,5 @@
-"""Kernel throughput: the compiled DP5/RK4 kernel vs scipy's solve_ivp (and plain C), one point.
+"""
+Kernel throughput: the compiled DP5/RK4 kernel vs scipy's solve_ivp (and plain C), one point.
 
 The point: clutches at both shafts (CB), excitation at the driver, fm = 2500 Hz, dt = 1e-5 s,
 every other parameter at its default. The kernel runs the paper's 1.1 s point (1e5 settle +

@@ -1,4 +1,5 @@
-"""Recorder throughput: the MCAP write path alone, and recorder_node keeping up with the sim.
+"""
+Recorder throughput: the MCAP write path alone, and recorder_node keeping up with the sim.
 
 1. Write path (no ROS): serialized JointState-sized messages (the sim's joint_states, 4 joints)
    into zstd-chunked MCAP through gear_rig_sim.bag.BagWriter, and through the recorder's own
@@ -35,7 +36,7 @@ from benchlib import machine                     # noqa: E402
 from gear_rig_sim import bag as bagmod           # noqa: E402
 from gear_rig_sim.bag.msgdefs import message_definition  # noqa: E402
 from gear_rig_sim.bag.qos import qos_dict        # noqa: E402
-from gear_rig_sim.common import interface as I          # noqa: E402
+from gear_rig_sim.common import interface as ifc        # noqa: E402
 
 
 def joint_state_payloads(n_distinct=1000):
@@ -45,7 +46,7 @@ def joint_state_payloads(n_distinct=1000):
     for i in range(n_distinct):
         m = JointState()
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(i * 10_000_000, 1_000_000_000)
-        m.name = list(I.JOINT_NAMES)
+        m.name = list(ifc.JOINT_NAMES)
         m.position = [1e-5 * i, -0.0099 + 1e-7 * i, -0.0129, -0.0229]
         m.velocity = [0.01 * i, 0.02, 0.03, 0.04]
         m.effort = [150.4, 235.7, 235.7, 150.4]
@@ -77,7 +78,7 @@ def bench_write_path(n: int, compression: str = 'zstd') -> dict:
 
 
 def bench_callback_path(n: int) -> dict:
-    """The recorder's per-message work after rclpy hands over the bytes (no DDS, no executor)."""
+    """Return the recorder's per-message work after rclpy hands over the bytes (no DDS, no executor)."""
     import rclpy
     from rclpy.context import Context
     from rclpy.parameter import Parameter
@@ -162,8 +163,8 @@ def bench_end_to_end(seconds: float, env: dict, keep: str | None = None,
     params = AsyncParameterClient(node, 'sim_node')
     result = {}
     try:
-        topics = [f'/{t}' for t in (I.JOINT_STATES, I.MESH_STATE, I.CLUTCH_STATES,
-                                     I.CLUTCH_ENGAGED, I.DTE_BATCH)] + ['/clock']
+        topics = [f'/{t}' for t in (ifc.JOINT_STATES, ifc.MESH_STATE, ifc.CLUTCH_STATES,
+                                    ifc.CLUTCH_ENGAGED, ifc.DTE_BATCH)] + ['/clock']
         ok = spin_until(ex, lambda: params.services_are_ready()
                         and all(f'messages {t}' in status for t in topics), 30.0)
         if not ok:
@@ -205,7 +206,7 @@ def bench_end_to_end(seconds: float, env: dict, keep: str | None = None,
         recorder.send_signal(signal.SIGINT)
         recorder.wait(timeout=30)
         summary = json.loads((out / 'summary.json').read_text())
-        dte = summary['topics'][f'/{I.DTE_BATCH}']
+        dte = summary['topics'][f'/{ifc.DTE_BATCH}']
         ticks = dte['sequence']['last']
         result = {
             'sim_wall_s': sim_wall,

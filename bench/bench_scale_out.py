@@ -1,4 +1,5 @@
-"""Scale-out: the Dask backend against the local process pool, on this machine's cores.
+"""
+Scale-out: the Dask backend against the local process pool, on this machine's cores.
 
 1. Task overhead: a batch of short sweeps through ``run_tasks`` on the process pool (2
    processes, spawned by the call, as ``batch_sweep --jobs 2`` does) and on a running
@@ -41,7 +42,7 @@ SCALING_TARGET = 1.8
 
 
 def short_sweeps(n: int, settle: int = 600_000) -> list[SweepSpec]:
-    """n sweeps of 4 points (2400 and 2520 Hz up and down), ``settle`` + 1000 steps a point."""
+    """N sweeps of 4 points (2400 and 2520 Hz up and down), ``settle`` + 1000 steps a point."""
     cfgs = ('NC', 'CB', 'CI', 'CO')
     return [SweepSpec({'clutch_config': cfgs[i % 4], 'excitation': 'driver'}, 2400.0, 2600.0,
                       1.05, 'updown', settle, 1000, label=f's{i}') for i in range(n)]
@@ -56,8 +57,11 @@ def noop(x):
 
 
 class Running:
-    """A LocalCluster kept running across calls, as a long-lived cluster would be: run_tasks
-    connects to its scheduler address like ``--cluster tcp://...``."""
+    """
+    A LocalCluster kept running across calls, as a long-lived cluster would be.
+
+    Run_tasks connects to its scheduler address like ``--cluster tcp://...``.
+    """
 
     def __init__(self, n: int):
         from distributed import Client, LocalCluster

@@ -1,4 +1,5 @@
-"""sim_node throughput and timing, with the sim in its own process and this one subscribing.
+"""
+sim_node throughput and timing, with the sim in its own process and this one subscribing.
 
     python bench/bench_sim_node.py               # fast mode 15 s, real time 60 s
     python bench/bench_sim_node.py --fast-seconds 5 --realtime-seconds 10
@@ -54,7 +55,7 @@ def run(seconds, rtf, extra, domain):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from gear_rig_sim.common import interface as I
+    from gear_rig_sim.common import interface as ifc
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     args = [sim_executable(), '--ros-args', '-p', f'real_time_factor:={rtf}',
             '-p', 'diagnostics_period:=1.0'] + sum((['-p', e] for e in extra), [])
@@ -74,15 +75,15 @@ def run(seconds, rtf, extra, domain):
         return cb
 
     def on_batch(msg):
-        counts[I.DTE_BATCH] = counts.get(I.DTE_BATCH, 0) + 1
-        heads.append((time.monotonic(), msg.data[I.H_SEQUENCE], msg.data[I.H_FIRST_TIME]))
+        counts[ifc.DTE_BATCH] = counts.get(ifc.DTE_BATCH, 0) + 1
+        heads.append((time.monotonic(), msg.data[ifc.H_SEQUENCE], msg.data[ifc.H_FIRST_TIME]))
 
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    node.create_subscription(Float64MultiArray, I.DTE_BATCH, on_batch, qos)
-    for t in (I.JOINT_STATES, I.MESH_STATE, I.CLUTCH_STATES, I.CLUTCH_ENGAGED):
+    node.create_subscription(Float64MultiArray, ifc.DTE_BATCH, on_batch, qos)
+    for t in (ifc.JOINT_STATES, ifc.MESH_STATE, ifc.CLUTCH_STATES, ifc.CLUTCH_ENGAGED):
         node.create_subscription(JointState, t, counter(t), qos)
-    node.create_subscription(Clock, I.CLOCK, counter(I.CLOCK), qos)
-    node.create_subscription(DiagnosticArray, I.DIAGNOSTICS, diags.append, qos)
+    node.create_subscription(Clock, ifc.CLOCK, counter(ifc.CLOCK), qos)
+    node.create_subscription(DiagnosticArray, ifc.DIAGNOSTICS, diags.append, qos)
     try:
         t_end = time.monotonic() + 20
         while not heads and time.monotonic() < t_end:

@@ -1,4 +1,5 @@
-"""Sweep wall time: the paper's full up/down sweep on one core, and run_many on two cores.
+"""
+Sweep wall time: the paper's full up/down sweep on one core, and run_many on two cores.
 
 1. The full sweep of section 3: 1000..5000 Hz at ratio 1.01, up then down (324 points), 1e5
    settle + 1e4 average steps a point at dt 1e-5 s (3.56e7 steps), NC without excitation
@@ -26,8 +27,9 @@ from gear_rig_sim.sweep.runner import SweepSpec, run_case, run_sweep  # noqa: E4
 
 
 def run_many(specs, jobs):
-    """The sweeps on the local process pool, as batch_sweep --case runs them."""
+    """Return the sweeps on the local process pool, as batch_sweep --case runs them."""
     return run_tasks(run_case, list(specs), jobs=jobs)
+
 
 TARGET_S = 15.0
 

@@ -1,4 +1,5 @@
-"""The paper's full sweep through ROS (sim_node and sweep_node as two processes) vs offline.
+"""
+The paper's full sweep through ROS (sim_node and sweep_node as two processes) vs offline.
 
     python bench/bench_sweep_ros.py                # the full sweep, 324 points
     python bench/bench_sweep_ros.py --ratio 1.05   # a shorter grid

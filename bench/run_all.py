@@ -1,4 +1,5 @@
-"""Run the benchmark scripts, bench/bench_*.py, one after another (``make bench`` runs this).
+"""
+Run the benchmark scripts, bench/bench_*.py, one after another (``make bench`` runs this).
 
     python bench/run_all.py              # every bench/bench_*.py, in name order
     python bench/run_all.py kernel       # only bench_kernel.py (also: bench_kernel, bench_kernel.py)

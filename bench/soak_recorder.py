@@ -1,4 +1,5 @@
-"""Recorder soak: sim_node at real time and recorder_node for 10 minutes, zero drops, flat memory.
+"""
+Recorder soak: sim_node at real time and recorder_node for 10 minutes, zero drops, flat memory.
 
 Not run by bench/run_all.py (it is not named bench_*.py): it takes --minutes of wall time
 (default 10). The sim runs at real_time_factor 1 (every topic every 10 ms tick, 600 msg/s,

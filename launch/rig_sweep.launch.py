@@ -1,4 +1,5 @@
-"""The demo's three processes as a ROS 2 launch file, for a machine with a real Jazzy install.
+"""
+The demo's three processes as a ROS 2 launch file, for a machine with a real Jazzy install.
 
     ros2 launch gear_rig_sim rig_sweep.launch.py
     ros2 launch gear_rig_sim rig_sweep.launch.py preset:=sweep_cb_driver.yaml bag:=/tmp/cb_bag

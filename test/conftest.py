@@ -1,4 +1,5 @@
-"""Shared pytest setup: DDS isolation for every test session.
+"""
+Shared pytest setup: DDS isolation for every test session.
 
 At session start this claims a ROS domain id that no other pytest session on this
 machine holds (an exclusive flock on /tmp/gear_rig_sim_domains/<id>.lock, kept for the
@@ -51,13 +52,14 @@ def pytest_report_header(config):
 
 @pytest.fixture(scope='session')
 def ros_domain_id():
-    """The ROS domain id this pytest session holds exclusively."""
+    """Return the ROS domain id this pytest session holds exclusively."""
     return _domain_id
 
 
 @pytest.fixture
 def ros_env(ros_domain_id):
-    """A full copy of os.environ for subprocesses, with this session's DDS isolation.
+    """
+    Return a full copy of os.environ for subprocesses, with this session's DDS isolation.
 
     Pass the WHOLE environment: the venv's ros-wheels-bootstrapper marks a process as
     bootstrapped with a variable, and a child that inherits that marker without
@@ -68,7 +70,8 @@ def ros_env(ros_domain_id):
 
 @pytest.fixture
 def rclpy_context(ros_domain_id):
-    """A fresh, initialised rclpy Context on this session's domain; shut down afterwards.
+    """
+    Return a fresh, initialised rclpy Context on this session's domain; shut down afterwards.
 
     Create nodes with ``context=rclpy_context`` and executors with the same context.
     """

@@ -1,4 +1,5 @@
-"""The one home of the helpers the ROS tests share (``from helpers import spin_until``).
+"""
+The one home of the helpers the ROS tests share (``from helpers import spin_until``).
 
 * :func:`installed_executable`: what ``ros2 run gear_rig_sim <exe>`` runs;
 * :func:`run_executable`: run one to completion and return (exit code, stderr lines);
@@ -15,8 +16,11 @@ GOLDEN = REPO / 'test' / 'golden'
 
 
 def installed_executable(exe):
-    """What `ros2 run gear_rig_sim <exe>` runs: <prefix>/lib/gear_rig_sim/<exe>, found through
-    the ament index as ros2cli finds it."""
+    """
+    Return what `ros2 run gear_rig_sim <exe>` runs.
+
+    <prefix>/lib/gear_rig_sim/<exe>, found through the ament index as ros2cli finds it.
+    """
     from ament_index_python.packages import get_package_prefix
     path = Path(get_package_prefix('gear_rig_sim')) / 'lib' / 'gear_rig_sim' / exe
     assert path.is_file(), f'{path} missing: run `make build`'
@@ -31,7 +35,8 @@ def run_executable(exe, args, env, timeout=60.0, cwd=None):
 
 
 def spin_until(executor, predicate, timeout):
-    """Spin ``executor`` in 10 ms steps until ``predicate()`` is true or ``timeout`` s pass.
+    """
+    Spin ``executor`` in 10 ms steps until ``predicate()`` is true or ``timeout`` s pass.
 
     Returns True if the predicate became true, False on timeout. Use this instead of
     fixed sleeps: DDS discovery takes 0.1 s to about 3 s depending on announcements.
@@ -46,7 +51,8 @@ def spin_until(executor, predicate, timeout):
 
 
 class RigHarness:
-    """A sim node and any other nodes on one executor, plus a client node that records topics.
+    """
+    A sim node and any other nodes on one executor, plus a client node that records topics.
 
     The reusable form of test_sim_node.py's Probe pattern::
 
@@ -99,8 +105,11 @@ class RigHarness:
         return spin_until(self.ex, predicate, self.timeout if timeout is None else timeout)
 
     def watch_sim(self):
-        """Record every topic of the sim (``self.got[topic]``) and wait until its parameter
-        services, sim control services and dte_batch are on the graph."""
+        """
+        Record every topic of the sim (``self.got[topic]``) and wait until it is up.
+
+        Up: its parameter services, sim control services and dte_batch are on the graph.
+        """
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.parameter_client import AsyncParameterClient
         from rclpy.qos import QoSProfile
@@ -108,17 +117,17 @@ class RigHarness:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
         from std_srvs.srv import Trigger
-        from gear_rig_sim.common import interface as I
-        types = {I.DTE_BATCH: Float64MultiArray, I.CLOCK: Clock, I.DIAGNOSTICS: DiagnosticArray}
-        for topic in (I.JOINT_STATES, I.MESH_STATE, I.CLUTCH_STATES, I.CLUTCH_ENGAGED,
-                      I.DTE_BATCH, I.CLOCK, I.DIAGNOSTICS):
+        from gear_rig_sim.common import interface as ifc
+        types = {ifc.DTE_BATCH: Float64MultiArray, ifc.CLOCK: Clock, ifc.DIAGNOSTICS: DiagnosticArray}
+        for topic in (ifc.JOINT_STATES, ifc.MESH_STATE, ifc.CLUTCH_STATES, ifc.CLUTCH_ENGAGED,
+                      ifc.DTE_BATCH, ifc.CLOCK, ifc.DIAGNOSTICS):
             self.record(topic, types.get(topic, JointState), QoSProfile(depth=5000))
         self.params = AsyncParameterClient(self.client, 'sim_node')
         clients = [self.client.create_client(Trigger, f'/sim_node/{n}')
                    for n in ('pause', 'play', 'step', 'reset')]
         assert self.spin(lambda: self.params.services_are_ready()
                          and all(c.service_is_ready() for c in clients)
-                         and self.client.count_publishers(I.DTE_BATCH) > 0)
+                         and self.client.count_publishers(ifc.DTE_BATCH) > 0)
         return self
 
     def set(self, **values):
@@ -130,18 +139,21 @@ class RigHarness:
 
     def step(self, ticks):
         """Step ``ticks`` ticks through ~/step and wait until all their batches arrived."""
-        from gear_rig_sim.common import interface as I
+        from gear_rig_sim.common import interface as ifc
         assert self.set(step_ticks=ticks)[0].successful
-        before = len(self.got[I.DTE_BATCH])
+        before = len(self.got[ifc.DTE_BATCH])
         r = self.call('step')
         assert r.success, r.message
-        assert self.spin(lambda: len(self.got[I.DTE_BATCH]) >= before + ticks)
+        assert self.spin(lambda: len(self.got[ifc.DTE_BATCH]) >= before + ticks)
         self.spin(lambda: False, 0.05)            # drain the other topics
-        return self.got[I.DTE_BATCH][before:]
+        return self.got[ifc.DTE_BATCH][before:]
 
     def call(self, service, srv_type=None, request=None, timeout=None):
-        """Call ``service`` (a sim control service by its short name, e.g. ``'step'``, or a
-        full name) from the client node and return the response (None on timeout)."""
+        """
+        Call ``service`` (a sim control service by its short name, e.g.
+
+        ``'step'``, or a full name) from the client node and return the response (None on timeout).
+        """
         if not service.startswith('/'):
             service = f'/sim_node/{service}'
         if srv_type is None:

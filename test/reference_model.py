@@ -1,4 +1,5 @@
-"""An independent, plain-Python statement of the gear pair's equations, for checking the kernel.
+"""
+An independent, plain-Python statement of the gear pair's equations, for checking the kernel.
 
 Written from the paper's equations (1), (2), (5), (7) and the choices in docs/model.md, sharing
 no code with ``gear_rig_sim.model.kernel`` but the parameter values. Time-based (constant mesh

@@ -1,4 +1,5 @@
-"""A real screenshot of the Rerun viewer showing a replay recording (the README picture).
+"""
+A real screenshot of the Rerun viewer showing a replay recording (the README picture).
 
     python tools/replay_screenshot.py runs/<timestamp>/rig.rrd [-o docs/images/replay.png]
 

@@ -1,4 +1,5 @@
-"""rosbag2-compatible MCAP bags without rosbag2, in one module a concern:
+"""
+rosbag2-compatible MCAP bags without rosbag2, in one module a concern.
 
 - :mod:`.layout`    the bag directory, MCAP profile and encodings, :class:`BagError`
 - :mod:`.msgdefs`   schema text and RIHS01 type hashes, from rosbags' ROS 2 Jazzy typestore

@@ -1,5 +1,5 @@
-"""Finishing an MCAP file in place after a storage fault: index what is on disk, append the
-summary and the footer.
+"""
+Finishing an MCAP file in place after a storage fault: index what is on disk, append the summary and the footer.
 
 After a write fails (full disk, file-size limit, I/O error) the writer truncates its file back to
 the end of the last record that was written whole (:class:`~.writer.BagWriter` tracks it).
@@ -28,6 +28,7 @@ from .layout import MCAP_MAGIC, BagError
 @dataclass
 class FileStats:
     """What :func:`finish_in_place` found on disk."""
+
     message_count: int = 0
     start: int | None = None
     end: int | None = None
@@ -43,7 +44,8 @@ def _chunk_header(body_head: bytes):
 
 
 def scan_records(path, end: int):
-    """Index the top-level records of ``path`` up to byte ``end`` (a record boundary).
+    """
+    Index the top-level records of ``path`` up to byte ``end`` (a record boundary).
 
     Returns ``(chunk_indexes, stats, metadata_records)``. Raises BagError if the bytes are not
     whole MCAP records up to ``end``.
@@ -127,7 +129,8 @@ def _summary(schemas, channels, statistics, indexes, metadata_indexes, summary_s
 
 def finish_in_place(path, end: int, schemas: list[Schema], channels: list[Channel],
                     metadata: dict[str, dict] | None = None) -> FileStats:
-    """Cut ``path`` at ``end`` (a record boundary) and append DataEnd, summary and footer.
+    """
+    Cut ``path`` at ``end`` (a record boundary) and append DataEnd, summary and footer.
 
     ``schemas`` and ``channels`` are the records the writer registered in this file (they sit
     inside its chunks, which are not decompressed here); ``metadata`` is appended as metadata

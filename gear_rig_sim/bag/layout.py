@@ -1,4 +1,5 @@
-"""What a bag is on disk: the directory's files, the MCAP profile and encodings, the bag error.
+"""
+What a bag is on disk: the directory's files, the MCAP profile and encodings, the bag error.
 
 A bag is a directory (what ``ros2 bag record -s mcap`` makes)::
 
@@ -35,13 +36,16 @@ class BagError(RuntimeError):
 
 
 def mcap_file_name(bag_dir, index: int) -> str:
-    """The name of a bag's index-th file: <bag name>_<index>.mcap."""
+    """Return the name of a bag's index-th file: <bag name>_<index>.mcap."""
     return f'{Path(bag_dir).name}_{index}.mcap'
 
 
 def mcap_files(bag_dir) -> list[Path]:
-    """The bag's .mcap files in split order (<name>_<index>.mcap sorts by index); regular files
-    only."""
+    """
+    Return the bag's .mcap files in split order (<name>_<index>.mcap sorts by index).
+
+    Regular files only.
+    """
     def key(p: Path):
         stem = p.stem.rsplit('_', 1)
         return (int(stem[1]) if len(stem) == 2 and stem[1].isdigit() else 1 << 30, p.name)
@@ -49,7 +53,7 @@ def mcap_files(bag_dir) -> list[Path]:
 
 
 def has_footer(path) -> bool:
-    """True if the file ends with the MCAP magic (a writer finished it)."""
+    """Return True if the file ends with the MCAP magic (a writer finished it)."""
     size = os.path.getsize(path)
     if size < 2 * len(MCAP_MAGIC):
         return False

@@ -1,4 +1,5 @@
-"""Message definitions and type hashes for the bag's schemas, from rosbags' Jazzy typestore.
+"""
+Message definitions and type hashes for the bag's schemas, from rosbags' Jazzy typestore.
 
 The recorder gets serialized bytes only, so each topic's schema (the ``ros2msg`` text MCAP
 readers decode with) and its RIHS01 type hash come from ``rosbags``' built-in ROS 2 Jazzy type
@@ -32,7 +33,7 @@ def split_type_name(type_name: str) -> tuple[str, str]:
 
 
 def ros_type_name(schema_name: str) -> str:
-    """Schema names are 'pkg/msg/Type' (rosbag2) or 'pkg/Type'; metadata wants pkg/msg/Type."""
+    """Return Schema names are 'pkg/msg/Type' (rosbag2) or 'pkg/Type'; metadata wants pkg/msg/Type."""
     if not schema_name:
         return ''
     try:
@@ -44,7 +45,7 @@ def ros_type_name(schema_name: str) -> str:
 
 @lru_cache(maxsize=1)
 def typestore():
-    """rosbags' type store of ROS 2 Jazzy (every standard message type of the distro)."""
+    """Rosbags' type store of ROS 2 Jazzy (every standard message type of the distro)."""
     from rosbags.typesys import Stores, get_typestore
     return get_typestore(Stores.ROS2_JAZZY)
 
@@ -59,19 +60,20 @@ def _known(type_name: str) -> str:
 
 @lru_cache(maxsize=None)
 def message_definition(type_name: str) -> str:
-    """The full ros2msg schema text of a type: its fields, then every nested type once."""
+    """Return the full ros2msg schema text of a type: its fields, then every nested type once."""
     definition, _md5 = typestore().generate_msgdef(_known(type_name), ros_version=2)
     return definition
 
 
 @lru_cache(maxsize=None)
 def type_hash(type_name: str) -> str:
-    """The type's RIHS01 hash (``RIHS01_<sha256>``), what rmw reports as ``topic_type_hash``."""
+    """Return the type's RIHS01 hash (``RIHS01_<sha256>``), what rmw reports as ``topic_type_hash``."""
     return typestore().hash_rihs01(_known(type_name))
 
 
 def first_field_is_time(type_name: str) -> bool:
-    """True if the message starts with a std_msgs/Header or a builtin_interfaces/Time.
+    """
+    Return True if the message starts with a std_msgs/Header or a builtin_interfaces/Time.
 
     Then bytes 4..12 of its CDR encoding are the stamp (int32 sec, uint32 nanosec). False for a
     type the type store does not know.

@@ -1,4 +1,5 @@
-"""QoS profiles in rosbag2's metadata format (version 9: policy names as strings).
+"""
+QoS profiles in rosbag2's metadata format (version 9: policy names as strings).
 
 The same YAML list goes into metadata.yaml (``offered_qos_profiles`` of each topic) and, as a
 string, into each MCAP channel's metadata, as rosbag2 stores it.
@@ -28,7 +29,7 @@ def qos_dict(history='keep_last', depth=10, reliability='reliable', durability='
 
 
 def dump_qos_profiles(profiles: list[dict]) -> str:
-    """The channel-metadata string: the YAML list rosbag2 stores in ``offered_qos_profiles``."""
+    """Return the channel-metadata string: the YAML list rosbag2 stores in ``offered_qos_profiles``."""
     if not profiles:
         return ''
     return yaml.safe_dump(list(profiles), sort_keys=False, default_flow_style=False)

@@ -1,4 +1,5 @@
-"""Recovery of a bag whose recorder was killed: salvage what is intact, rewrite it indexed.
+"""
+Recovery of a bag whose recorder was killed: salvage what is intact, rewrite it indexed.
 
 A SIGKILL leaves the last .mcap without its summary and footer, and metadata.yaml as it was at
 the last split (or missing). Every chunk completed before the kill is on disk
@@ -35,11 +36,13 @@ class BagInputError(BagError):
 
 
 def check_bag(bag_dir) -> list[Path]:
-    """The bag's .mcap files, after checking that each one is an MCAP file; touches nothing.
+    """
+    Return the bag's .mcap files, after checking that each one is an MCAP file; touches nothing.
 
     Raises :class:`BagInputError` for a path that does not exist, is not a directory, holds no
     .mcap files, or holds a file that does not start with the MCAP magic (not MCAP at all:
-    there is nothing to salvage, and it is left as it is)."""
+    there is nothing to salvage, and it is left as it is).
+    """
     bag_dir = Path(bag_dir)
     if not bag_dir.exists():
         raise BagInputError(f'{bag_dir} does not exist')
@@ -58,8 +61,12 @@ def check_bag(bag_dir) -> list[Path]:
 
 
 def is_intact(bag_dir) -> int | None:
-    """The message count if every file is finished and indexed and metadata.yaml agrees with
-    them (nothing to recover), else None."""
+    """
+    Return the message count of an intact bag, else None.
+
+    Intact: every file is finished and indexed and metadata.yaml agrees with them, so there is
+    nothing to recover.
+    """
     bag_dir = Path(bag_dir)
     try:
         files = check_bag(bag_dir)
@@ -82,6 +89,7 @@ def is_intact(bag_dir) -> int | None:
 @dataclass
 class Salvage:
     """What survives in one MCAP file, read sequentially up to the first damaged record."""
+
     schemas: dict
     channels: dict
     messages: list
@@ -91,7 +99,8 @@ class Salvage:
 
 
 def salvage_mcap(path) -> Salvage:
-    """Read every intact record of an MCAP file, in file order, stopping at the damage.
+    """
+    Read every intact record of an MCAP file, in file order, stopping at the damage.
 
     Chunks are CRC-checked; a chunk cut short by a kill is not read at all, so every message
     returned comes from a complete chunk (or a complete un-chunked record).
@@ -120,7 +129,8 @@ def salvage_mcap(path) -> Salvage:
 
 def recover_bag(bag_dir, *, keep_original=True, compression='zstd', chunk_size=1 << 20,
                 log=print) -> dict:
-    """Make a bag readable after its recorder was killed: rewrite damaged files, redo metadata.
+    """
+    Make a bag readable after its recorder was killed: rewrite damaged files, redo metadata.
 
     Each .mcap without a valid footer is read up to the damage (:func:`salvage_mcap`) and
     rewritten, indexed, to a temporary file that then replaces it; the damaged original is kept
@@ -153,7 +163,7 @@ def recover_bag(bag_dir, *, keep_original=True, compression='zstd', chunk_size=1
             continue
         _rewrite(path, salvage, compression, chunk_size, keep_original)
         entry['action'] = 'rewritten' + (f' (original kept as {path.name}.truncated)'
-                                          if keep_original else '')
+                                         if keep_original else '')
         log(f'{path.name}: recovered {len(salvage.messages)} messages from complete chunks '
             f'(stopped at: {salvage.error or "end of file"})')
         report['files'].append(entry)
@@ -192,7 +202,7 @@ class _FileSummary(FileInfo):
 
 
 def _intact_summary(path: Path):
-    """Counts and channels of a finished file from its summary section (no message scan)."""
+    """Return the message counts and channels of a finished file from its summary section (no message scan)."""
     try:
         with open(path, 'rb') as f:
             summary = make_reader(f).get_summary()

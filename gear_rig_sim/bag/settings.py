@@ -1,4 +1,5 @@
-"""The recorder's settings: its parameter table and the checked configuration, without ROS.
+"""
+The recorder's settings: its parameter table and the checked configuration, without ROS.
 
 ``recorder_node`` declares exactly :data:`PARAMETERS` (through ``nodes/ros_params.py``), the
 table in docs/recording.md is generated from them (``python -m gear_rig_sim.cli.param_docs``),
@@ -77,6 +78,7 @@ BY_NAME: dict[str, Param] = {p.name: p for p in PARAMETERS}
 @dataclass
 class RecorderConfig:
     """Validated recorder settings (the node's parameters), topic names resolved."""
+
     values: dict              # every parameter, coerced (what summary.json reports)
     bag_path: Path
     namespace: str            # '' or '/ns'
@@ -94,8 +96,11 @@ _TOPIC = re.compile(r'(/[A-Za-z_~{][A-Za-z0-9_{}]*)+')
 
 
 def make_config(values: Mapping[str, Any], now=None) -> RecorderConfig:
-    """Check a complete set of recorder values; raise ParameterError naming the first bad one.
-    Names outside the table (rclpy's own) are ignored."""
+    """
+    Check a complete set of recorder values; raise ParameterError naming the first bad one.
+
+    Names outside the table (rclpy's own) are ignored.
+    """
     v = check_values({k: x for k, x in values.items() if k in BY_NAME}, BY_NAME)
     ns = v['sim_namespace'].strip('/')
     ns = f'/{ns}' if ns else ''

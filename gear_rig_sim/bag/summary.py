@@ -1,5 +1,8 @@
-"""summary.json, the recorder's own account of a bag, and :func:`summarize_bag`, which counts a
-bag's messages from its files (what ``recover`` writes into summary.json).
+"""
+Summary.json, the recorder's own account of a bag.
+
+:func:`summarize_bag`, which counts a bag's messages from its files (what ``recover`` writes into
+summary.json).
 """
 from __future__ import annotations
 
@@ -38,7 +41,7 @@ def read_summary(bag_dir) -> dict:
 
 
 def summarize_bag(bag_dir, dte_topics=(f'/{DTE_BATCH}',)) -> dict:
-    """Counts per topic and dte_batch sequence gaps of a bag, read from its files."""
+    """Return the counts per topic and dte_batch sequence gaps of a bag, from its files."""
     from mcap.reader import make_reader
     topics = {}
     for path in mcap_files(bag_dir):

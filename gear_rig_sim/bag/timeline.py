@@ -1,4 +1,5 @@
-"""Log time for a recording: the sim clock, the reorder buffer and the bag's time origin.
+"""
+Log time for a recording: the sim clock, the reorder buffer and the bag's time origin.
 
 Pure (no rclpy): the recorder node tells a :class:`LogTimeline` what arrived and when; the
 timeline decides each message's log time and hands messages to ``write`` in log-time order.
@@ -55,17 +56,20 @@ class LogTimeline:
 
     # --- input
     def add_stream(self, key) -> None:
-        """A sim-time stream exists: hold the watermark until it delivers something."""
+        """Hold the watermark for a new sim-time stream until it delivers something."""
         self._streams[key] = (-1, self._clock())
 
     def observe(self, t: int) -> None:
-        """A sim-time source says the sim is at ``t`` ns."""
+        """Note that a sim-time source says the sim is at ``t`` ns."""
         if self.sim_now is None or t > self.sim_now:
             self.sim_now = t
 
     def push(self, index: int, t: int | None, data, pub_seq: int = 0, stream=None) -> None:
-        """Hold one message; ``stream`` is its sim-time stream's key (a sim-stamped message),
-        ``t`` None if it has no time (no sim time known yet). Writes what is safe to write."""
+        """
+        Hold one message; ``stream`` is its sim-time stream's key (a sim-stamped message),.
+
+        ``t`` None if it has no time (no sim time known yet). Writes what is safe to write.
+        """
         now = self._clock()
         if self.first_wall is None:
             self.first_wall = now

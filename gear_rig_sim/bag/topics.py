@@ -1,5 +1,8 @@
-"""What the recorder knows about each recorded topic: how its log time is found, its counts and
-its losses. Pure (no rclpy): the node feeds it serialized bytes and DDS's sequence numbers.
+"""
+What the recorder knows about each recorded topic.
+
+How its log time is found, its counts and its losses. Pure (no rclpy): the node feeds it serialized
+bytes and DDS's sequence numbers.
 """
 from __future__ import annotations
 
@@ -38,8 +41,12 @@ class TopicState:
         return max(self.seq_dropped, self.dds_lost, self.dds_gaps)
 
     def time_of(self, data, sim_now: int | None, tolerance_ns: int):
-        """``(t, warning)``: the message's own time in ns (None: it has none, because no sim time
-        is known yet) and a warning about a dte_batch sequence jump (or None)."""
+        """
+        ``(t, warning)``.
+
+        The message's own time in ns (None: it has none, because no sim time is known yet) and a
+        warning about a dte_batch sequence jump (or None).
+        """
         mode = self.mode
         if mode == MODE_TRUSTED_STAMP:
             t = stamp_ns(data)

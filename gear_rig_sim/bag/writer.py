@@ -1,4 +1,5 @@
-"""BagWriter: one rosbag2 bag directory of MCAP files, written so that a kill loses little.
+"""
+BagWriter: one rosbag2 bag directory of MCAP files, written so that a kill loses little.
 
 Durability: the writer never buffers finished chunks in user space. Every completed chunk goes
 to the kernel with ``os.write`` as soon as it is built, so a SIGKILL loses only the chunk that was
@@ -40,7 +41,8 @@ MESSAGE_RECORD_OVERHEAD = 1 + 8 + 2 + 4 + 8 + 8   # opcode, length, channel, seq
 
 
 class StorageFault(BagError):
-    """Writing the bag failed with an OSError; the bag was closed with what is on disk.
+    """
+    Writing the bag failed with an OSError; the bag was closed with what is on disk.
 
     ``errno_name`` (ENOSPC, EFBIG, EIO, ...), ``reason`` (the OS's text), ``file`` (the file the
     write went to), ``operation``, ``finished`` (the last .mcap was finished in place: the bag
@@ -67,7 +69,8 @@ class StorageFault(BagError):
 
 
 class UnbufferedFile:
-    """A write-through file for mcap.Writer: every record batch goes straight to os.write.
+    """
+    A write-through file for mcap.Writer: every record batch goes straight to os.write.
 
     mcap.Writer writes only whole records (a chunk and its message indexes at once), so with
     no user-space buffer everything it wrote survives a SIGKILL of this process.
@@ -105,7 +108,8 @@ class UnbufferedFile:
 
 
 class BagWriter:
-    """Writes one rosbag2 bag directory of MCAP files.
+    """
+    Writes one rosbag2 bag directory of MCAP files.
 
     ``chunk_size``: uncompressed bytes of messages per chunk. ``max_bag_size``: start a new file
     once the current one holds this many bytes (0: never; files overshoot by at most one chunk,
@@ -403,8 +407,12 @@ class BagWriter:
         write_metadata_file(self.path, self._metadata())
 
     def close(self):
-        """Finish the file (chunk, index, summary) and write metadata.yaml. Idempotent; after a
-        storage fault it does nothing (the fault already closed what could be closed)."""
+        """
+        Finish the file (chunk, index, summary) and write metadata.yaml.
+
+        Idempotent; after a storage fault it does nothing (the fault already closed what could be
+        closed).
+        """
         if self._closed:
             return
         with self._storage('close'):

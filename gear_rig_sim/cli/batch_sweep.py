@@ -1,4 +1,5 @@
-"""``batch_sweep``: offline speed sweeps of the rig from the command line, without ROS.
+r"""
+``batch_sweep``: offline speed sweeps of the rig from the command line, without ROS.
 
 One sweep (the default), or several independent cases run in parallel::
 
@@ -24,7 +25,6 @@ the JSON; several cases write the cases that had finished).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import re
@@ -36,7 +36,7 @@ from typing import Any, Sequence
 from ..sweep.summary import format_bands, summarize
 from ..model.params import MODEL_PARAMETERS, BY_NAME, ParameterError, parse_assignment
 from ..common.files import atomic_write, atomic_write_text, check_writable, os_error_text
-from ..sweep.grid import DIRECTIONS, sweep_plan
+from ..sweep.grid import DIRECTIONS
 from ..response.figures import write_figures
 from ..response.point import AnalysisSettings, class_counts
 from ..response.sidefile import read_side_file, write_side_file
@@ -63,7 +63,7 @@ CASE_NAME = re.compile(r'^[A-Za-z0-9][A-Za-z0-9_.-]*$')
 
 
 class UsageError(Exception):
-    """argparse's own complaint (unknown option, missing value)."""
+    """Argparse's own complaint (unknown option, missing value)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -86,7 +86,7 @@ def _epilog() -> str:
 
 
 def add_model_arguments(ap) -> None:
-    """The model options (shorthands for --set, and --set), as batch_sweep reads them."""
+    """Add the model options (shorthands for --set, and --set), as batch_sweep reads them."""
     # everything is read as text and checked by the parameter table, so that every bad value
     # is reported the same way: "batch_sweep: error: <param>: <reason>"
     m = ap.add_argument_group('model (shorthands for --set)')
@@ -100,7 +100,7 @@ def add_model_arguments(ap) -> None:
 
 
 def add_sweep_arguments(ap) -> None:
-    """The sweep grid and window options."""
+    """Add the sweep grid and window options."""
     d = SweepSpec()
     s = ap.add_argument_group('sweep')
     s.add_argument('--f-start', metavar='HZ', help=f'first mesh frequency, Hz (default {d.f_start:g})')
@@ -425,9 +425,12 @@ class _WriteFailed(Exception):
 
 def run_jobs(jobs: list[_Job], argv: Sequence[str], figures: bool, err, cluster=None,
              n_proc: int | None = None) -> int:
-    """Run the jobs as tasks (the pool, or Dask with ``cluster``) and write each case as it
-    arrives; the exit status. Each JSON's ``wall_time_s`` is the time from the start of the run
-    to that case's arrival."""
+    """
+    Run the jobs as tasks and write each case as it arrives; return the exit status.
+
+    The tasks run on the process pool, or on Dask with ``cluster``. Each JSON's ``wall_time_s``
+    is the time from the start of the run to that case's arrival.
+    """
     t0 = time.monotonic()
     faults, failed = [], []
 
@@ -459,8 +462,8 @@ def run_jobs(jobs: list[_Job], argv: Sequence[str], figures: bool, err, cluster=
     except Interrupted as exc:
         n = sum(r is not None for r in exc.results)
         err.write(f'\n{PROG}: interrupted; ' + (f'{n} of {len(jobs)} cases had finished and are '
-                                                 'written\n' if n else
-                                                 'no case had finished, nothing written\n'))
+                                                'written\n' if n else
+                                                'no case had finished, nothing written\n'))
         return 130
     except ClusterLost as exc:
         err.write(f'{PROG}: error: cluster: {exc}\n')

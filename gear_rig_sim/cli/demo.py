@@ -1,4 +1,5 @@
-"""The rig's main job in one command: a speed sweep across the NC resonance, recorded.
+"""
+The rig's main job in one command: a speed sweep across the NC resonance, recorded.
 
 Starts ``sim_node``, ``recorder_node`` and ``sweep_node`` as three processes, exactly as
 ``ros2 run gear_rig_sim <exe>`` starts them (the executables are looked up in the ament index),
@@ -40,8 +41,11 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 def choose_domain(environ=None):
-    """``(domain id, lock or None, how)``: the user's ROS_DOMAIN_ID if set, else a private one
-    (claimed until the lock is closed)."""
+    """
+    ``(domain id, lock or None, how)``.
+
+    The user's ROS_DOMAIN_ID if set, else a private one (claimed until the lock is closed).
+    """
     environ = os.environ if environ is None else environ
     given = environ.get('ROS_DOMAIN_ID', '').strip()
     if given:
@@ -53,8 +57,11 @@ def choose_domain(environ=None):
 
 
 def check_grid(grid: dict) -> None:
-    """The sweep's own checks (batch_sweep's validator), so bad grid options fail before any
-    process starts. Raises ParameterError."""
+    """
+    Run the sweep's own checks (batch_sweep's validator).
+
+    Bad grid options fail before any process starts. Raises ParameterError.
+    """
     from ..sweep.runner import SweepSpec
     SweepSpec(f_start=grid['f_start'], f_stop=grid['f_stop'], ratio=grid['ratio'],
               direction='updown', settle_steps=grid['settle_steps'],
@@ -75,7 +82,7 @@ def make_run_dir(parent: str) -> Path:
 
 
 def executable(name: str) -> str:
-    """What ``ros2 run gear_rig_sim <name>`` runs."""
+    """Return what ``ros2 run gear_rig_sim <name>`` runs."""
     from ament_index_python.packages import PackageNotFoundError, get_package_prefix
     try:
         path = Path(get_package_prefix('gear_rig_sim')) / 'lib' / 'gear_rig_sim' / name

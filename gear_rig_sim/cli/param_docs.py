@@ -1,4 +1,5 @@
-"""Render the parameter tables as the config file and the docs (one list, not four).
+"""
+Render the parameter tables as the config file and the docs (one list, not four).
 
 ``python -m gear_rig_sim.cli.param_docs --write`` regenerates ``config/sim_node.yaml``,
 ``docs/parameters.md`` and the README's parameter table from the sim's table
@@ -67,7 +68,7 @@ def _md_default(v) -> str:
 
 
 def render_table(table=PARAMETERS) -> str:
-    """A markdown table of ``table`` (any sequence of Param): name, default, unit, range, text."""
+    """Return a markdown table of ``table`` (any sequence of Param): name, default, unit, range, text."""
     rows = ['| parameter | default | unit | range | description |', '|---|---|---|---|---|']
     for p in table:
         if p.choices:

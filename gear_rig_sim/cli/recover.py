@@ -1,4 +1,5 @@
-"""recover: make a bag whose recorder was killed readable again (no ROS needed).
+"""
+Recover: make a bag whose recorder was killed readable again (no ROS needed).
 
     ros2 run gear_rig_sim recover <bag> [--delete-original] [--compression zstd|lz4|none]
 
@@ -24,7 +25,7 @@ from ..common.interface import DTE_BATCH
 
 
 def _write_summary(ns, report):
-    """summary.json with the recovered counts; the line that reports the recovery."""
+    """Summary.json with the recovered counts; the line that reports the recovery."""
     topics = summarize_bag(ns.bag, (ns.dte_topic,))
     old = read_summary(ns.bag)
     summary = {

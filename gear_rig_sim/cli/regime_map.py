@@ -1,5 +1,7 @@
-"""``regime_map``: a 2-D map over mesh frequency and one model parameter, from one up/down sweep
-per parameter value (one task each, on the local pool or on Dask).
+r"""
+``regime_map``: a 2-D map over mesh frequency and one model parameter.
+
+One up/down sweep per parameter value, one task each, on the local pool or on Dask.
 
     regime_map --parameter clutch_stiffness --log-range 1e3:1e8:24 --clutch-config CB \\
         --excitation driver --out kc_map.csv --cluster local:2
@@ -22,7 +24,6 @@ reachable (one line; the sweeps that finished and a map of them are written); 13
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path

@@ -1,4 +1,5 @@
-"""Read the few fields the recorder needs straight from CDR bytes, without deserializing.
+"""
+Read the few fields the recorder needs straight from CDR bytes, without deserializing.
 
 CDR (XCDR1, what ROS 2 puts on the wire) starts with a 4-byte encapsulation header; byte 1 is 1
 for little endian and 0 for big endian. Alignment is relative to the end of that header.
@@ -24,7 +25,7 @@ def _endian(data) -> str:
 
 
 def stamp_ns(data) -> int | None:
-    """The leading Header/Time stamp in ns, or None if the buffer is too short."""
+    """Return the leading Header/Time stamp in ns, or None if the buffer is too short."""
     if len(data) < 12:
         return None
     sec, nsec = (_LE_TIME if data[1] == 1 else _BE_TIME).unpack_from(data, 4)
@@ -62,16 +63,22 @@ def _data_start(data):
 
 
 def float64_multiarray_values(data):
-    """(layout.data_offset, all data values as a read-only numpy float64 array) of a serialized
-    std_msgs/Float64MultiArray (no copy, no full deserialization)."""
+    """
+    Return (layout.data_offset, all data values) of a serialized std_msgs/Float64MultiArray.
+
+    The values are a read-only numpy float64 view: no copy, no full deserialization.
+    """
     import numpy as np
     e, data_offset, n, pos = _data_start(data)
     return data_offset, np.frombuffer(data, dtype=np.dtype(e + 'f8'), count=n, offset=pos)
 
 
 def float64_multiarray_header(data, count: int = DTE_HEADER_SIZE):
-    """(data_offset, number of data values, the first ``count`` data values) of a
-    std_msgs/Float64MultiArray, or None if the bytes are malformed or too short."""
+    """
+    Return (data_offset, value count, the first ``count`` values) of a Float64MultiArray.
+
+    None if the bytes are malformed or too short.
+    """
     try:
         e, data_offset, n, pos = _data_start(data)
         k = min(count, n)
@@ -82,7 +89,8 @@ def float64_multiarray_header(data, count: int = DTE_HEADER_SIZE):
 
 
 def dte_batch_peek(data):
-    """(sequence, sim time of the last sample [ns]) of a dte_batch message, or None.
+    """
+    (sequence, sim time of the last sample [ns]) of a dte_batch message, or None.
 
     The last sample's time is ``H_FIRST_TIME + (n - 1) * H_DT`` with n the sample count: the
     sim time the batch ends at, i.e. the tick's end, the time the other rig topics are stamped.

@@ -8,7 +8,8 @@ from typing import Callable
 
 
 def atomic_write(path, write: Callable[[str], None]) -> None:
-    """Call ``write(tmp_path)`` on a temporary file beside ``path``, then rename it over ``path``.
+    """
+    Call ``write(tmp_path)`` on a temporary file beside ``path``, then rename it over ``path``.
 
     The file gets the permissions a plain ``open(path, 'w')`` would (0666 less the umask), not
     mkstemp's 0600. On any failure the temporary file is removed and ``path`` is untouched.
@@ -38,8 +39,12 @@ def atomic_write_text(path, text: str) -> None:
 
 
 def check_writable(directory) -> None:
-    """Raise OSError unless a file can be created in ``directory`` (tried, not guessed: root
-    passes every permission check, and a read-only mount or a full disk shows only on a write)."""
+    """
+    Raise OSError unless a file can be created in ``directory``.
+
+    Tried, not guessed: root passes every permission check, and a read-only mount or a full disk
+    shows only on a write.
+    """
     directory = Path(directory) if str(directory) else Path('.')
     fd, tmp = tempfile.mkstemp(dir=directory, prefix='.write-check-')
     os.close(fd)
@@ -47,5 +52,5 @@ def check_writable(directory) -> None:
 
 
 def os_error_text(exc: OSError) -> str:
-    """An OSError as a short reason (``No space left on device``), without the traceback."""
+    """Return an OSError as a short reason (``No space left on device``), without the traceback."""
     return exc.strerror or str(exc)

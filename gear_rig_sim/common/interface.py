@@ -1,4 +1,5 @@
-"""Names and layouts of the rig's ROS interface, shared by the nodes and their clients.
+"""
+Names and layouts of the rig's ROS interface, shared by the nodes and their clients.
 
 Only standard message types are used. Everything a client needs to decode is here, and
 the README's Topics section explains it; nothing in this module imports rclpy.
@@ -87,7 +88,7 @@ REPLY_STATUSES = (REPLY_OK, REPLY_REFUSED, REPLY_FAULT)
 
 
 def sim_reply(status: str, text: str, **fields) -> str:
-    """The Trigger message of a sim control service."""
+    """Return the Trigger message of a sim control service."""
     import json
     if status not in REPLY_STATUSES:
         raise ValueError(f'status {status!r} is not one of {REPLY_STATUSES}')
@@ -95,7 +96,7 @@ def sim_reply(status: str, text: str, **fields) -> str:
 
 
 def read_sim_reply(message: str) -> dict:
-    """The fields of a sim control reply; ``status`` is ``None`` if it is not one."""
+    """Return the fields of a sim control reply; ``status`` is ``None`` if it is not one."""
     import json
     try:
         reply = json.loads(message)
@@ -158,7 +159,7 @@ def response_class_code(name) -> float:
 
 
 def point_values(row: dict) -> list[float]:
-    """The ``sweep/point`` data of a result row (direction as +1 up / -1 down)."""
+    """Return the ``sweep/point`` data of a result row (direction as +1 up / -1 down)."""
     out = [float(row[k]) if k != 'direction' else (1.0 if row[k] == 'up' else -1.0)
            for k in POINT_FIELDS]
     for k in POINT_ANALYSIS_FIELDS:

@@ -1,4 +1,5 @@
-"""Claim a ROS domain id no other process on this machine holds, so parallel runs never meet.
+"""
+Claim a ROS domain id no other process on this machine holds, so parallel runs never meet.
 
 Used by the demo and by the test suite. The claim is an exclusive ``flock`` on
 ``/tmp/gear_rig_sim_domains/<id>.lock`` held for the life of the returned file object.
@@ -39,7 +40,7 @@ def claim_domain_id(ids=DOMAIN_IDS, lock_dir=DOMAIN_LOCK_DIR):
 
 
 def isolated_env(domain_id: int, base=None) -> dict:
-    """The whole environment (the wheels' bootstrapper needs it all) on a private domain."""
+    """Return the whole environment (the wheels' bootstrapper needs it all) on a private domain."""
     env = dict(os.environ if base is None else base)
     env['ROS_DOMAIN_ID'] = str(domain_id)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'

@@ -1,4 +1,5 @@
-"""A spur gear pair with optional one-way clutches at the driver and the load.
+"""
+A spur gear pair with optional one-way clutches at the driver and the load.
 
 The model of the paper's section 2, as implemented (``docs/model.md`` gives the full derivation
 and every reading of an ambiguity):
@@ -41,7 +42,8 @@ def stiffness_wave(values: Mapping[str, Any]) -> tuple[float, float]:
 
 
 def stiffness_harmonics(values: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-    """Fourier amplitudes k_r and phases phi_r (eq. 4) of the rectangular stiffness wave.
+    """
+    Fourier amplitudes k_r and phases phi_r (eq. 4) of the rectangular stiffness wave.
 
     Double contact occupies ``[0, contact_ratio - 1)`` of each mesh cycle. Returns arrays of
     length R, so that ``k(t) = k0 + sum k_r cos(2 pi r fm t - phi_r)``.
@@ -116,7 +118,7 @@ class GearPair:
 
 
 def pack(v: Mapping[str, Any]) -> np.ndarray:
-    """The kernel's parameter vector from a complete, checked value set."""
+    """Return the kernel's parameter vector from a complete, checked value set."""
     p = np.zeros(K.P_SIZE)
     cfg = v['clutch_config']
     cin, cout = cfg in ('CI', 'CB'), cfg in ('CO', 'CB')
@@ -179,7 +181,8 @@ def peak_stiffness(v: Mapping[str, Any]) -> float:
 
 
 def linear_system(v: Mapping[str, Any], stiffness: float | None = None):
-    """Mass, stiffness and damping matrices linearised with the teeth and clutches engaged.
+    """
+    Mass, stiffness and damping matrices linearised with the teeth and clutches engaged.
 
     DOFs ``[theta1, theta2]`` plus ``theta_o`` with an output clutch. ``stiffness`` defaults to k0.
     """
@@ -225,7 +228,8 @@ def _tableau(method: str):
 
 @lru_cache(maxsize=None)
 def stability_polynomial(method: str) -> np.ndarray:
-    """Coefficients (highest power first) of R(z) = 1 + z b^T (I - z A)^-1 1 = sum_j b^T A^(j-1) 1 z^j.
+    """
+    Coefficients (highest power first) of R(z) = 1 + z b^T (I - z A)^-1 1 = sum_j b^T A^(j-1) 1 z^j.
 
     A is strictly lower triangular for an explicit scheme, so the series ends at z^s.
     """
@@ -283,7 +287,7 @@ MIN_STEPS_PER_MESH_PERIOD = 10
 
 
 def coarse_step_warning(mesh_frequency: float, dt: float) -> str | None:
-    """A warning when ``dt`` is too long for the mesh period at ``mesh_frequency``, else None."""
+    """Return a warning when ``dt`` is too long for the mesh period at ``mesh_frequency``, else None."""
     if mesh_frequency <= 0:
         return None
     steps = 1.0 / (mesh_frequency * dt)
@@ -295,7 +299,8 @@ def coarse_step_warning(mesh_frequency: float, dt: float) -> str | None:
 
 
 def validate(values: Mapping[str, Any]) -> dict[str, Any]:
-    """Check a complete or partial set of model values, merged over the defaults.
+    """
+    Check a complete or partial set of model values, merged over the defaults.
 
     Raises :class:`ParameterError` naming the first offending parameter. Checks combinations as
     well as single values, including integrator stability of the stiffest linearised mode.

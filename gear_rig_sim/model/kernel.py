@@ -1,4 +1,5 @@
-"""The rig's one integrator kernel: fixed-step DP5 / RK4 over the gear pair's equations, compiled.
+"""
+The rig's one integrator kernel: fixed-step DP5 / RK4 over the gear pair's equations, compiled.
 
 State ``y`` (float64[6]), each a vibration about the nominal rigid-body rotation:
 ``[theta1, theta2, theta_o, omega1, omega2, omega_o]`` in rad and rad/s. ``theta_o`` is the load;
@@ -62,7 +63,7 @@ C2, C3, C4, C5 = 1 / 5, 3 / 10, 4 / 5, 8 / 9
 
 @njit(cache=True, inline='always')
 def stiffness_at(cm, sm, p):
-    """k(t) from its Fourier terms, given cos and sin of the mesh angle 2*pi*phase."""
+    """K(t) from its Fourier terms, given cos and sin of the mesh angle 2*pi*phase."""
     k = p[P_K0]
     cr = cm
     sr = sm
@@ -74,7 +75,7 @@ def stiffness_at(cm, sm, p):
 
 @njit(cache=True)
 def mesh_stiffness(phase, p):
-    """k(t); ``phase`` in mesh cycles."""
+    """K(t); ``phase`` in mesh cycles."""
     th = TWO_PI * phase
     return stiffness_at(math.cos(th), math.sin(th), p)
 
@@ -97,7 +98,8 @@ def clutch_torque(rel, rel_rate, kc, cc, clamp):
 
 @njit(cache=True, inline='always')
 def mesh_force(q1, q2, w1, w2, k, p):
-    """Eq. (5) and the mesh force: ``(dte, dte_rate, beta, contact, force)``.
+    """
+    Eq. (5) and the mesh force: ``(dte, dte_rate, beta, contact, force)``.
 
     ``contact`` is 1 on the drive side, -1 on the back side, 0 with the teeth apart.
     """
@@ -121,7 +123,8 @@ def mesh_force(q1, q2, w1, w2, k, p):
 
 @njit(cache=True, inline='always')
 def rhs(q1, q2, qo, w1, w2, wo, cm, sm, ce, se, w_exc, p):
-    """Time derivative of the state.
+    """
+    Time derivative of the state.
 
     ``cm, sm`` are cos and sin of the mesh angle, ``ce, se`` of the excitation angle, and
     ``w_exc`` the excitation frequency p*omega (rad/s), all at the stage time.
@@ -156,7 +159,8 @@ RK4_C = np.array([0.0, 0.5, 0.5, 1.0])
 
 @njit(cache=True)
 def stage_rotations(fm, dt, p, rot):
-    """cos/sin of the mesh and excitation angle advance to each stage time, for this fm*dt.
+    """
+    Cos/sin of the mesh and excitation angle advance to each stage time, for this fm*dt.
 
     Rotating the step's base angle by these replaces a sin and cos per stage and term.
     """
@@ -267,7 +271,8 @@ def init_accumulator(y, clock, p, acc):
 
 @njit(cache=True)
 def advance(y, clock, p, n, dte_out, acc):
-    """Advance ``n`` fixed steps in place. Returns ``(status, steps_done)``.
+    """
+    Advance ``n`` fixed steps in place. Returns ``(status, steps_done)``.
 
     ``dte_out`` receives the DTE after every step when its length is at least ``n`` (pass an empty
     array to skip). ``acc`` accumulates statistics over the steps. On a fault (non-finite or

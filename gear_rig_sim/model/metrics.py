@@ -1,4 +1,5 @@
-"""Window statistics of the DTE and the clutches, from the kernel's accumulator or from samples.
+"""
+Window statistics of the DTE and the clutches, from the kernel's accumulator or from samples.
 
 ODTE is eq. (8) of the paper, ``sqrt(mean((DTE[i+1] - DTE[i])^2))`` over the N steps of a window,
 the first difference taken against the DTE at the window's start. Being a per-step difference it
@@ -68,7 +69,8 @@ def from_accumulator(acc: np.ndarray) -> WindowStats:
 
 def accumulate_samples(dte: np.ndarray, dte_before: float, half_backlash: float,
                        acc: np.ndarray | None = None) -> np.ndarray:
-    """The DTE part of the kernel's accumulator rebuilt from full-rate samples, bit for bit.
+    """
+    Return the DTE part of the kernel's accumulator rebuilt from full-rate samples, bit for bit.
 
     ``kernel.advance`` adds each step's terms to running sums in step order; ``np.cumsum`` adds
     in the same order from the same start (0.0), so the sums and hence ``from_accumulator``'s

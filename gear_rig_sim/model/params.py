@@ -1,4 +1,5 @@
-"""The rig's parameter table: one list that the model, the nodes, the config files and the docs use.
+"""
+The rig's parameter table: one list that the model, the nodes, the config files and the docs use.
 
 Every physical and operating quantity of the rig is a :class:`Param` here, with its SI unit, a
 description, a default and its valid range. ``sim_node`` declares exactly these as ROS parameters,
@@ -44,11 +45,12 @@ class Param:
 
     @property
     def type(self) -> type:
-        """bool, int, float, str, or list (a list of strings)."""
+        """Bool, int, float, str, or list (a list of strings)."""
         return list if isinstance(self.default, (list, tuple)) else type(self.default)
 
     def coerce(self, value: Any) -> Any:
-        """Return ``value`` as this parameter's type, or raise ParameterError.
+        """
+        Return ``value`` as this parameter's type, or raise ParameterError.
 
         Integers are accepted for float parameters, because ``ros2 param set /sim_node
         clutch_stiffness 20000`` sends an integer.
@@ -181,8 +183,11 @@ def model_defaults() -> dict[str, Any]:
 
 def check_values(values: Mapping[str, Any], table: Mapping[str, Param] | None = None
                  ) -> dict[str, Any]:
-    """Check every value on its own against ``table`` (the sim's by default) and return them
-    coerced. Unknown names are errors."""
+    """
+    Check every value on its own against ``table`` (the sim's by default) and return them coerced.
+
+    Unknown names are errors.
+    """
     table = BY_NAME if table is None else table
     out = {}
     for name, value in values.items():
@@ -199,7 +204,7 @@ def choices_text(choices) -> str:
 
 
 def describe(p: Param) -> str:
-    """The ParameterDescriptor description: text, unit, range and choices."""
+    """Return the ParameterDescriptor description: text, unit, range and choices."""
     parts = [p.description]
     if p.unit not in ('-', ''):
         parts.append(f'[{p.unit}]')

@@ -1,4 +1,5 @@
-"""A gear pair with its state and clock: the one thing that sweeps, nodes and orbits advance.
+"""
+A gear pair with its state and clock: the one thing that sweeps, nodes and orbits advance.
 
 :class:`Rig` owns a tick: :meth:`Rig.advance` runs ``n`` kernel steps and, on a numerical fault,
 rolls the state and clock back to where the call started, so a caller never sees (or publishes)
@@ -20,7 +21,8 @@ FAULT_TEXT = {K.STATUS_DTE_FAULT: 'DTE beyond fault_dte_limit or not finite',
 
 
 class NumericalFault(RuntimeError):
-    """The state left its sane bounds; the run cannot go on.
+    """
+    The state left its sane bounds; the run cannot go on.
 
     ``status`` is the kernel's status code, ``step`` the global step count at the last good
     state, and ``steps_done`` how many steps of the failed call had run before the fault.
@@ -34,7 +36,7 @@ class NumericalFault(RuntimeError):
 
 
 def fault_reason(status: int, step: int) -> str:
-    """The one sentence that describes a kernel fault status at a global step."""
+    """Return the one sentence that describes a kernel fault status at a global step."""
     return f'{FAULT_TEXT.get(status, f"status {status}")} at step {int(step)}'
 
 
@@ -71,14 +73,15 @@ class Rig:
             self.clock[K.C_FM] = f
 
     def reinitialise(self, mesh_frequency: float | None = None) -> None:
-        """Static equilibrium at mesh phase 0; the step count runs on so logs stay ordered."""
+        """Go back to static equilibrium at mesh phase 0; the step count runs on (logs stay in order)."""
         f = self.model.values['mesh_frequency'] if mesh_frequency is None else mesh_frequency
         self.y[:] = self.model.static_equilibrium(0.0)
         self.clock[:] = [0.0, f, f, self.clock[K.C_STEP]]
 
     def advance(self, steps: int, dte_out: np.ndarray | None = None,
                 acc: np.ndarray | None = None) -> Tick:
-        """Run ``steps`` steps as one tick; ``acc`` (if given) is started afresh for it.
+        """
+        Run ``steps`` steps as one tick; ``acc`` (if given) is started afresh for it.
 
         On a fault nothing of the call is committed: the state and clock are rolled back to
         the call's start and :class:`NumericalFault` is raised.

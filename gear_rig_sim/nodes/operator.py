@@ -1,4 +1,5 @@
-"""What an operator does from the command line, as a client node: wait on the ROS graph, call.
+"""
+What an operator does from the command line, as a client node: wait on the ROS graph, call.
 
 Used by ``demo`` (the offline tools may not import rclpy themselves): it waits until the
 recorder has subscribed to every topic, as ``ros2 topic info -v`` would show, then calls the
@@ -11,8 +12,11 @@ import time
 
 def start_sweep_once_recorded(domain: int, topics, recorder: str = 'recorder_node',
                               sweep: str = '/sweep_node', timeout: float = 30.0) -> str:
-    """Wait until the recorder subscribes to every topic, then call the sweep's ~/start, as
-    `ros2 topic info -v` and `ros2 service call` would. Returns '' or what went wrong."""
+    """
+    Wait until the recorder subscribes to every topic, then call the sweep's ~/start.
+
+    As `ros2 topic info -v` and `ros2 service call` would. Returns '' or what went wrong.
+    """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from std_srvs.srv import Trigger

@@ -1,4 +1,5 @@
-"""recorder_node: records the rig's topics into a rosbag2-compatible MCAP bag, losing nothing.
+"""
+recorder_node: records the rig's topics into a rosbag2-compatible MCAP bag, losing nothing.
 
 Every subscription is ``raw=True``: the serialized CDR bytes go straight into the MCAP writer
 (:mod:`gear_rig_sim.bag.writer`); nothing is deserialized on the hot path. Each topic's schema
@@ -131,7 +132,8 @@ class RecorderNode(Node):
         return callback
 
     def _drain_subscription(self, st: TopicState, process):
-        """Take up to DRAIN_MAX more queued messages of this subscription right away.
+        """
+        Take up to DRAIN_MAX more queued messages of this subscription right away.
 
         The executor spends far more per message (rebuilding and waiting on its wait set) than
         the recording itself; taking the backlog here, the way the executor takes one message,
@@ -156,7 +158,7 @@ class RecorderNode(Node):
                                       'taking one message per executor round')
 
     def _write(self, index, log_time, data, publish_time, sequence):
-        """The timeline's output: one message into the bag, unless a storage fault stopped it."""
+        """Write one message of the timeline into the bag, unless a storage fault stopped it."""
         if self.fault is not None:
             self._not_written += 1
             return
@@ -174,7 +176,7 @@ class RecorderNode(Node):
                 self._storage_failed(fault)
 
     def _storage_failed(self, fault: StorageFault):
-        """Writing failed: the writer has closed what is on disk; stop recording (main exits 4)."""
+        """Write failed: the writer has closed what is on disk; stop recording (main exits 4)."""
         if self.fault is not None:
             return
         self.fault = fault
@@ -290,10 +292,12 @@ class RecorderNode(Node):
         return s
 
     def close(self) -> dict:
-        """Finish the bag (chunk, index, metadata.yaml) and write summary.json. Idempotent.
+        """
+        Finish the bag (chunk, index, metadata.yaml) and write summary.json. Idempotent.
 
         After a storage fault the writer has already closed what is on disk; summary.json then
-        says why and what is in the bag (if even it cannot be written, the log says so)."""
+        says why and what is in the bag (if even it cannot be written, the log says so).
+        """
         if self._closed:
             return self._summary
         self._closed = True
@@ -337,7 +341,7 @@ def drain(executor, node: RecorderNode, max_seconds=1.0):
 
 
 def fault_line(node: RecorderNode) -> str:
-    """The one line a storage fault ends the run with."""
+    """Return the one line a storage fault ends the run with."""
     f, s = node.fault, node._summary or {}
     kept = ('the bag is closed and readable' if f.finished
             else f'run `recover {node.bag_path}` to finish its last file')
@@ -349,7 +353,8 @@ def fault_line(node: RecorderNode) -> str:
 
 
 def main(args=None):
-    """Run the recorder until SIGINT/SIGTERM (exit 0) or a storage fault (exit 4).
+    """
+    Run the recorder until SIGINT/SIGTERM (exit 0) or a storage fault (exit 4).
 
     rclpy's own signal handlers are not installed (``startup.run_node``): SIGINT and SIGTERM
     only set a flag; the loop then drains the queues and closes the bag (index, metadata.yaml,

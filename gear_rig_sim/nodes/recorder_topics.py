@@ -1,4 +1,5 @@
-"""The recorder's topics: which are wanted, discovery on the graph, and their subscriptions.
+"""
+The recorder's topics: which are wanted, discovery on the graph, and their subscriptions.
 
 :class:`TopicSubscriptions` is the bookkeeping half of ``recorder_node`` (the node keeps
 parameters, timers, the hot path and ``/diagnostics``): it scans the graph every
@@ -25,8 +26,12 @@ from ..common.interface import CLOCK
 
 
 def import_message_type(type_name: str):
-    """The Python class of 'pkg/msg/Type' (the type support a subscription needs, even a raw
-    one); raises ImportError/AttributeError if not installed."""
+    """
+    Return the Python class of 'pkg/msg/Type'.
+
+    The type support a subscription needs, even a raw one; raises ImportError or AttributeError
+    if it is not installed.
+    """
     pkg, name = split_type_name(type_name)
     return getattr(importlib.import_module(f'{pkg}.msg'), name)
 
@@ -45,8 +50,12 @@ def qos_to_dict(qos: QoSProfile) -> dict:
 
 
 def subscription_qos(publishers, min_depth: int) -> tuple[QoSProfile, bool]:
-    """What ``ros2 bag record`` subscribes with: reliable if every publisher is, transient local
-    if every publisher is, depth ``max(min_depth, publisher depths)``; and whether reliable."""
+    """
+    Return what ``ros2 bag record`` subscribes with.
+
+    Reliable if every publisher is, transient local if every publisher is, depth ``max(min_depth,
+    publisher depths)``; and whether reliable.
+    """
     reliable = all(pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE
                    for pub in publishers)
     latched = all(pub.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
@@ -60,7 +69,8 @@ def subscription_qos(publishers, min_depth: int) -> tuple[QoSProfile, bool]:
 
 
 class TopicSubscriptions:
-    """The recorded topics of ``node``: discovery, subscriptions and their :class:`TopicState`.
+    """
+    The recorded topics of ``node``: discovery, subscriptions and their :class:`TopicState`.
 
     ``make_callback(st)`` gives a topic's message callback, ``on_clock(data)`` takes /clock when
     it is kept for timekeeping only, ``on_stream(index)`` is told of a new sim-time stream and
@@ -140,7 +150,7 @@ class TopicSubscriptions:
                         'recording the others, and it will be recorded if a publisher appears')
 
     def _schema(self, name, type_name, publishers) -> tuple[str, str]:
-        """The schema text and type hash to record ``name`` with ('' text: raw CDR only)."""
+        """Return the schema text and type hash to record ``name`` with ('' text: raw CDR only)."""
         log = self.node.get_logger()
         offered_hash = str(publishers[0].topic_type_hash) if publishers else ''
         if not offered_hash.startswith('RIHS01_'):

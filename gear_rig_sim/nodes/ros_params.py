@@ -1,4 +1,5 @@
-"""A parameter table entry as a ROS parameter: the one helper every node declares with.
+"""
+A parameter table entry as a ROS parameter: the one helper every node declares with.
 
 Each node has one table of :class:`gear_rig_sim.model.params.Param` (the sim's in
 ``model/params.py``, the sweep's in ``sweep/settings.py``, the recorder's in
@@ -30,7 +31,8 @@ ROS_OWN = frozenset(('use_sim_time', 'start_type_description_service'))
 
 
 def descriptor(p: Param) -> ParameterDescriptor:
-    """The ROS descriptor of a table entry: description with units, range and choices.
+    """
+    Return the ROS descriptor of a table entry: description with units, range and choices.
 
     Typing is checked by the table rather than by rclpy (``dynamic_typing``), so that a value of
     the wrong type is refused with a reason that names the parameter and the type it needs.
@@ -53,7 +55,8 @@ def as_ros(p: Param, value: Any) -> Parameter:
 
 
 def check_overrides(node, table: Mapping[str, Param]) -> dict[str, Any]:
-    """Check the node's ``--params-file`` and ``-p`` values against ``table``; coerce them.
+    """
+    Check the node's ``--params-file`` and ``-p`` values against ``table``; coerce them.
 
     Raises :class:`ParameterError` for the first unknown name, wrong type or bad value. The
     coerced values replace the overrides, so that a parameter declared from them has the table's
@@ -96,7 +99,7 @@ def declare_table(node, table: Iterable[Param]) -> dict[str, Any]:
 
 
 def coerce_types(table: Mapping[str, Param]):
-    """A pre-set-parameters callback that types incoming values by the table."""
+    """Return a pre-set-parameters callback that types incoming values by the table."""
     def callback(params: list[Parameter]) -> list[Parameter]:
         out = []
         for prm in params:
@@ -113,7 +116,8 @@ def coerce_types(table: Mapping[str, Param]):
 
 
 def check_set(table: Mapping[str, Param], params: list[Parameter]) -> dict[str, Any]:
-    """The table's check of a parameter set: the coerced values of the table's entries.
+    """
+    Return the table's check of a parameter set: the coerced values of the table's entries.
 
     Names outside the table (rclpy's own) are left to rclpy. Raises :class:`ParameterError`.
     """
@@ -128,8 +132,12 @@ class UnknownParameter(ParameterNotDeclaredException):
 
 
 class NamesUnknownParameters:
-    """Mixed into a node before ``Node``: a set of an undeclared name is refused with a reason
-    that names it (rclpy's own check consumes its generator first and reports ``[]``)."""
+    """
+    Mixed into a node before ``Node``.
+
+    A set of an undeclared name is refused with a reason that names it (rclpy's own check consumes
+    its generator first and reports ``[]``).
+    """
 
     def _check_undeclared_parameters(self, parameter_list):
         unknown = [p.name for p in parameter_list if p.name not in self._parameters]

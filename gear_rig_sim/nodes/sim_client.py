@@ -1,4 +1,5 @@
-"""A sim node seen from another process: its parameter services, sim control and dte_batch.
+"""
+A sim node seen from another process: its parameter services, sim control and dte_batch.
 
 :class:`SimClient` is how ``sweep_node`` talks to ``sim_node``, and the only way: rclpy's
 parameter client (the ``set_parameters_atomically`` / ``get_parameters`` services behind
@@ -18,7 +19,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from ..common import interface as I
+from ..common import interface as ifc
 from ..common.cdr import split_dte_batch
 
 #: How long the sim's graph entities may be missing before the sim counts as vanished.
@@ -51,7 +52,7 @@ class SimClient:
         self.node = node
         self.name = name
         ns = name.rsplit('/', 1)[0] or ''
-        self.topic = f'{ns}/{I.DTE_BATCH}'
+        self.topic = f'{ns}/{ifc.DTE_BATCH}'
         self.inbox = collections.deque()
         self.receiving = False               # batches outside a sweep are not ours to keep
         # keep-all: a point's batches are never dropped on our side
@@ -59,8 +60,8 @@ class SimClient:
         self.sub = node.create_subscription(Float64MultiArray, self.topic, self._on_batch, qos,
                                             raw=True)
         self.srv = {k: node.create_client(Trigger, name + srv[1:])
-                    for k, srv in (('pause', I.SRV_PAUSE), ('step', I.SRV_STEP),
-                                   ('reset', I.SRV_RESET))}
+                    for k, srv in (('pause', ifc.SRV_PAUSE), ('step', ifc.SRV_STEP),
+                                   ('reset', ifc.SRV_RESET))}
         self.params = AsyncParameterClient(node, name)
         self.ready = False                   # seen once: from then on, its absence is noticed
         self._vanished_since = None
@@ -130,7 +131,7 @@ class SimClient:
         fut = self.call_async(name)
         await self.until(fut.done, f'{self.name}/{name}', point)
         r = fut.result()
-        return r.success, I.read_sim_reply(r.message)
+        return r.success, ifc.read_sim_reply(r.message)
 
     def send_set(self, values: dict):
         """Send one atomic change (one revision of the sim); the future of its answer."""
@@ -170,7 +171,7 @@ class SimClient:
             self.inbox.append(exc)
 
     def pop_batch(self, label: str):
-        """The next (header, samples) from the inbox; an unreadable batch fails the point."""
+        """Return the next (header, samples) from the inbox; an unreadable batch fails the point."""
         item = self.inbox.popleft()
         if isinstance(item, Exception):
             raise SweepError(f'{label}unreadable dte_batch: {item}')
@@ -179,7 +180,7 @@ class SimClient:
     def check_inbox_empty(self, next_seq: int | None, label: str) -> None:
         while self.inbox:                   # anything here now was not asked for
             item = self.pop_batch(label)
-            if next_seq is not None and int(item[0][I.H_SEQUENCE]) >= next_seq:
-                raise SweepError(f'{label}the sim published tick {int(item[0][I.H_SEQUENCE])} '
+            if next_seq is not None and int(item[0][ifc.H_SEQUENCE]) >= next_seq:
+                raise SweepError(f'{label}the sim published tick {int(item[0][ifc.H_SEQUENCE])} '
                                  'that the sweep did not step (is it playing, or is another '
                                  'client stepping it?)')

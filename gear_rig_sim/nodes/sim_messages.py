@@ -1,5 +1,9 @@
-"""sim_node's messages, built from the rig's state: the dte_batch, the four state topics and
-/diagnostics. Layouts and names are in :mod:`gear_rig_sim.common.interface`."""
+"""
+sim_node's messages, built from the rig's state.
+
+The dte_batch, the four state topics and /diagnostics. Layouts and names are in
+:mod:`gear_rig_sim.common.interface`.
+"""
 from __future__ import annotations
 
 import array
@@ -11,7 +15,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from ..common import interface as I
+from ..common import interface as ifc
 from ..model import kernel as K
 from ..model.gear_pair import GearPair, coarse_step_warning
 from ..model.rig import Rig, Tick
@@ -29,29 +33,29 @@ def dte_batch_message(*, sequence: int, first_step: int, first_ns: int, dt: floa
                       rig: Rig, dte: np.ndarray) -> Float64MultiArray:
     """One tick's lossless batch: the header (``interface.H_*``), then every step's DTE."""
     n = tick.steps
-    head = np.empty(I.DTE_HEADER_SIZE)
-    head[I.H_SEQUENCE] = sequence
-    head[I.H_FIRST_STEP] = first_step
-    head[I.H_FIRST_TIME] = first_ns * 1e-9
-    head[I.H_DT] = dt
-    head[I.H_MESH_FREQUENCY] = tick.mesh_frequency_start
-    head[I.H_REVISION] = revision
-    head[I.H_DTE_BEFORE] = tick.dte_before
-    head[I.H_HALF_BACKLASH] = half_backlash
-    head[I.H_CLUTCH_IN_DISENGAGED] = acc[K.A_IN_DISENGAGED]
-    head[I.H_CLUTCH_OUT_DISENGAGED] = acc[K.A_OUT_DISENGAGED]
-    head[I.H_CLUTCH_IN_EVENTS] = acc[K.A_IN_EVENTS]
-    head[I.H_CLUTCH_OUT_EVENTS] = acc[K.A_OUT_EVENTS]
-    head[I.H_SUM_THETA1] = acc[K.A_SUM_THETA1]
-    head[I.H_SUM_THETA2] = acc[K.A_SUM_THETA2]
-    head[I.H_EPOCH] = epoch
-    head[I.H_MESH_FREQUENCY_END] = tick.mesh_frequency_end
+    head = np.empty(ifc.DTE_HEADER_SIZE)
+    head[ifc.H_SEQUENCE] = sequence
+    head[ifc.H_FIRST_STEP] = first_step
+    head[ifc.H_FIRST_TIME] = first_ns * 1e-9
+    head[ifc.H_DT] = dt
+    head[ifc.H_MESH_FREQUENCY] = tick.mesh_frequency_start
+    head[ifc.H_REVISION] = revision
+    head[ifc.H_DTE_BEFORE] = tick.dte_before
+    head[ifc.H_HALF_BACKLASH] = half_backlash
+    head[ifc.H_CLUTCH_IN_DISENGAGED] = acc[K.A_IN_DISENGAGED]
+    head[ifc.H_CLUTCH_OUT_DISENGAGED] = acc[K.A_OUT_DISENGAGED]
+    head[ifc.H_CLUTCH_IN_EVENTS] = acc[K.A_IN_EVENTS]
+    head[ifc.H_CLUTCH_OUT_EVENTS] = acc[K.A_OUT_EVENTS]
+    head[ifc.H_SUM_THETA1] = acc[K.A_SUM_THETA1]
+    head[ifc.H_SUM_THETA2] = acc[K.A_SUM_THETA2]
+    head[ifc.H_EPOCH] = epoch
+    head[ifc.H_MESH_FREQUENCY_END] = tick.mesh_frequency_end
     # the state the tick ended in: a client can continue or analyse from it exactly
-    head[I.H_END_STATE:I.H_END_STATE + 6] = rig.y
-    head[I.H_END_CLOCK:I.H_END_CLOCK + 4] = rig.clock
+    head[ifc.H_END_STATE:ifc.H_END_STATE + 6] = rig.y
+    head[ifc.H_END_CLOCK:ifc.H_END_CLOCK + 4] = rig.clock
     msg = Float64MultiArray()
     msg.layout.dim = [MultiArrayDimension(label='dte_m', size=n, stride=n)]
-    msg.layout.data_offset = I.DTE_HEADER_SIZE
+    msg.layout.data_offset = ifc.DTE_HEADER_SIZE
     data = array.array('d')
     data.frombytes(head.tobytes())
     data.frombytes(dte[:n].tobytes())
@@ -64,14 +68,14 @@ def state_messages(o: np.ndarray, model: GearPair, ns: int):
     now = stamp(ns)
     js = JointState()
     js.header.stamp = now
-    js.name = list(I.JOINT_NAMES)
+    js.name = list(ifc.JOINT_NAMES)
     js.position = [o[K.O_THETA_I], o[K.O_THETA1], o[K.O_THETA2], o[K.O_THETA_O]]
     js.velocity = [o[K.O_OMEGA_I], o[K.O_OMEGA1], o[K.O_OMEGA2], o[K.O_OMEGA_O]]
     js.effort = [o[K.O_DRIVER_TORQUE], model.values['gear1_base_radius'] * o[K.O_MESH_FORCE],
                  model.values['gear2_base_radius'] * o[K.O_MESH_FORCE], o[K.O_LOAD_TORQUE]]
     mesh = JointState()
     mesh.header.stamp = now
-    mesh.name = list(I.MESH_NAMES)
+    mesh.name = list(ifc.MESH_NAMES)
     touching = o[K.O_CONTACT] != 0.0
     mesh.position = [o[K.O_DTE], o[K.O_MESH_DEFLECTION]]
     mesh.velocity = [o[K.O_DTE_RATE], o[K.O_DTE_RATE] if touching else 0.0]
@@ -105,6 +109,7 @@ def state_messages(o: np.ndarray, model: GearPair, ns: int):
 @dataclass
 class SimStatus:
     """What /diagnostics reports about the sim, taken once per diagnostics period."""
+
     name: str
     state: str
     fault: str | None
@@ -131,7 +136,7 @@ def _kv(pairs):
 
 
 def diagnostics_message(s: SimStatus) -> DiagnosticArray:
-    """The five statuses: simulation, timing, mesh, clutches, numerical health."""
+    """Return the five statuses: simulation, timing, mesh, clutches, numerical health."""
     w, v, name = s.window, s.values, s.name
     steps = max(w['steps'], 1)
     fm = s.clock[K.C_FM]

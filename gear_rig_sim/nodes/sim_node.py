@@ -1,4 +1,5 @@
-"""sim_node: the gear rig as a ROS 2 node.
+"""
+sim_node: the gear rig as a ROS 2 node.
 
 The node holds no physics: it advances :class:`gear_rig_sim.model.rig.Rig` (the compiled core)
 in fixed ticks of ``steps_per_tick`` integration steps, paced against the wall clock at
@@ -25,7 +26,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from ..common import interface as I
+from ..common import interface as ifc
 from ..model import kernel as K
 from ..model.gear_pair import GearPair, coarse_step_warning, pack, validate
 from ..model.metrics import new_accumulator
@@ -46,7 +47,7 @@ NAME_CHECK_S = 2.0
 
 
 def check_node_values(values: dict) -> None:
-    """Combinations the node adds to the model's own checks."""
+    """Check the combinations the node adds to the model's own checks."""
     dt_ns = values['dt'] * 1e9
     if abs(dt_ns - round(dt_ns)) > 1e-3:
         raise ParameterError('dt', f'{values["dt"]:g} s must be a whole number of nanoseconds, '
@@ -54,8 +55,11 @@ def check_node_values(values: dict) -> None:
 
 
 class SimNode(NamesUnknownParameters, Node):
-    """The rig: fixed-tick stepping, topics, live parameters, sim time, sim control and
-    diagnostics."""
+    """
+    The rig.
+
+    Fixed-tick stepping, topics, live parameters, sim time, sim control and diagnostics.
+    """
 
     def __init__(self, **kwargs):
         super().__init__('sim_node', **kwargs)
@@ -91,18 +95,18 @@ class SimNode(NamesUnknownParameters, Node):
         # deep histories: a subscriber that falls briefly behind (a recorder on a loaded
         # machine) still gets every message
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        self._pub_joints = self.create_publisher(JointState, I.JOINT_STATES, qos)
-        self._pub_mesh = self.create_publisher(JointState, I.MESH_STATE, qos)
-        self._pub_clutch = self.create_publisher(JointState, I.CLUTCH_STATES, qos)
-        self._pub_engaged = self.create_publisher(JointState, I.CLUTCH_ENGAGED, qos)
-        self._pub_dte = self.create_publisher(Float64MultiArray, I.DTE_BATCH, qos)
-        self._pub_clock = self.create_publisher(Clock, I.CLOCK, qos)
-        self._pub_diag = self.create_publisher(DiagnosticArray, I.DIAGNOSTICS, qos)
+        self._pub_joints = self.create_publisher(JointState, ifc.JOINT_STATES, qos)
+        self._pub_mesh = self.create_publisher(JointState, ifc.MESH_STATE, qos)
+        self._pub_clutch = self.create_publisher(JointState, ifc.CLUTCH_STATES, qos)
+        self._pub_engaged = self.create_publisher(JointState, ifc.CLUTCH_ENGAGED, qos)
+        self._pub_dte = self.create_publisher(Float64MultiArray, ifc.DTE_BATCH, qos)
+        self._pub_clock = self.create_publisher(Clock, ifc.CLOCK, qos)
+        self._pub_diag = self.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS, qos)
 
-        self.create_service(Trigger, I.SRV_PAUSE, self._srv_pause)
-        self.create_service(Trigger, I.SRV_PLAY, self._srv_play)
-        self.create_service(Trigger, I.SRV_STEP, self._srv_step)
-        self.create_service(Trigger, I.SRV_RESET, self._srv_reset)
+        self.create_service(Trigger, ifc.SRV_PAUSE, self._srv_pause)
+        self.create_service(Trigger, ifc.SRV_PLAY, self._srv_play)
+        self.create_service(Trigger, ifc.SRV_STEP, self._srv_step)
+        self.create_service(Trigger, ifc.SRV_RESET, self._srv_reset)
 
         self._tick_timer = None
         self._diag_timer = None
@@ -214,7 +218,7 @@ class SimNode(NamesUnknownParameters, Node):
         self._name_clash = clash
 
     def _reinitialise(self, reason: str) -> None:
-        """Static equilibrium at phase 0, at the current mesh frequency; sim time runs on."""
+        """Go back to static equilibrium at phase 0 at the current mesh frequency; time runs on."""
         self._rig.reinitialise(self._values['mesh_frequency'])
         self._epoch += 1
         self._reinit_reason = reason
@@ -350,40 +354,40 @@ class SimNode(NamesUnknownParameters, Node):
         return self.set_parameters([Parameter('paused', Parameter.Type.BOOL, paused)])[0]
 
     def _reply(self, response, status: str, text: str):
-        response.success = status == I.REPLY_OK
-        response.message = I.sim_reply(status, text, tick=self._tick, epoch=self._epoch)
+        response.success = status == ifc.REPLY_OK
+        response.message = ifc.sim_reply(status, text, tick=self._tick, epoch=self._epoch)
         return response
 
     def _srv_pause(self, request, response):
         r = self._set_paused(True)
         if not r.successful:
-            return self._reply(response, I.REPLY_REFUSED, r.reason)
-        return self._reply(response, I.REPLY_OK, f'paused at tick {self._tick}')
+            return self._reply(response, ifc.REPLY_REFUSED, r.reason)
+        return self._reply(response, ifc.REPLY_OK, f'paused at tick {self._tick}')
 
     def _srv_play(self, request, response):
         if self._fault:
-            return self._reply(response, I.REPLY_FAULT, f'fault: {self._fault}')
+            return self._reply(response, ifc.REPLY_FAULT, f'fault: {self._fault}')
         r = self._set_paused(False)
         if not r.successful:
-            return self._reply(response, I.REPLY_REFUSED, r.reason)
-        return self._reply(response, I.REPLY_OK, f'playing from tick {self._tick}')
+            return self._reply(response, ifc.REPLY_REFUSED, r.reason)
+        return self._reply(response, ifc.REPLY_OK, f'playing from tick {self._tick}')
 
     def _srv_step(self, request, response):
-        """StepSimulation semantics: only while paused; returns once the ticks are published."""
+        """Step ``step_ticks`` ticks, only while paused; answer once they are published."""
         if not self._values['paused']:
-            return self._reply(response, I.REPLY_REFUSED,
+            return self._reply(response, ifc.REPLY_REFUSED,
                                'step needs the simulation paused (call ~/pause first)')
         if self._fault:
-            return self._reply(response, I.REPLY_FAULT, f'fault: {self._fault}')
+            return self._reply(response, ifc.REPLY_FAULT, f'fault: {self._fault}')
         n = self._values['step_ticks']
         for i in range(n):
             if not self._run_tick():
-                return self._reply(response, I.REPLY_FAULT,
+                return self._reply(response, ifc.REPLY_FAULT,
                                    f'fault after {i} of {n} ticks: {self._fault}')
         if self._states_tick != self._tick:
             self._publish_states()
             self._publish_clock()
-        return self._reply(response, I.REPLY_OK, f'stepped {n} ticks to tick {self._tick}, '
+        return self._reply(response, ifc.REPLY_OK, f'stepped {n} ticks to tick {self._tick}, '
                            f'sim time {self._sim_ns * 1e-9:.6f} s')
 
     def _srv_reset(self, request, response):
@@ -392,7 +396,7 @@ class SimNode(NamesUnknownParameters, Node):
         self._publish_states()
         self._publish_clock()
         self._publish_diagnostics()
-        return self._reply(response, I.REPLY_OK, f'reset to static equilibrium at tick '
+        return self._reply(response, ifc.REPLY_OK, f'reset to static equilibrium at tick '
                            f'{self._tick} (epoch {self._epoch})')
 
 

@@ -1,4 +1,5 @@
-"""The one start-up and shut-down path of every node process.
+"""
+The one start-up and shut-down path of every node process.
 
 :func:`run_node` is each node's ``main``. Before rclpy parses anything it checks the
 ``--params-file`` and ``-p`` arguments itself, so a missing or malformed params file, a params
@@ -39,7 +40,7 @@ class StartupError(Exception):
 
 
 def _ros_args(argv: list[str]) -> list[str]:
-    """The arguments inside ``--ros-args ... [--]`` blocks."""
+    """Return the arguments inside ``--ros-args ... [--]`` blocks."""
     out, inside = [], False
     for a in argv:
         if a == '--ros-args':
@@ -116,14 +117,15 @@ def _first_line(exc) -> str:
 
 
 def _rcl_reason(exc: Exception) -> str:
-    """rcl's own complaint in one line (what it says before its source locations)."""
+    """Rcl's own complaint in one line (what it says before its source locations)."""
     text = ' '.join(str(exc).split())
     text = text.removeprefix('failed to initialize rcl: ')
     return text.split(', at /')[0]
 
 
 def run_node(prog: str, node_name: str, factory, args=None, *, done=None, finish=None) -> int:
-    """Start rclpy and the node ``factory()``, spin until a signal or ``done(node)``, shut down.
+    """
+    Start rclpy and the node ``factory()``, spin until a signal or ``done(node)``, shut down.
 
     ``finish(node, signalled, executor)`` runs between the last executor turn and the node's
     destruction and returns the exit code (default 0). Bad launch input exits 2 with one line

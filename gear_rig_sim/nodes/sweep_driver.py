@@ -1,4 +1,5 @@
-"""One sweep, driven through a :class:`SimClient`: prepare the sim, step every point, collect.
+"""
+One sweep, driven through a :class:`SimClient`: prepare the sim, step every point, collect.
 
 Stepped mode (exact): the sim is paused, reset at the first point and stepped one ~/step call
 after another; each point's windows are ticks the sweep chose (``sweep/ticks.py``), so the rows
@@ -10,7 +11,7 @@ from __future__ import annotations
 
 import time
 
-from ..common import interface as I
+from ..common import interface as ifc
 from ..model.params import MODEL_PARAMETERS, ParameterError
 from ..sweep.run import SweepRun
 from ..sweep.runner import fault_row, point_row as leading_columns
@@ -124,7 +125,8 @@ class SweepDriver:
         return {k: v for k, v in want.items() if self.run.current.get(k) != v}
 
     async def sweep(self) -> None:
-        """Every point, one ~/step call after another.
+        """
+        Every point, one ~/step call after another.
 
         Pipelined: the parameter change of the next call goes out as soon as the first batch of
         the current one is in, so the sim (which serves one request at a time) applies it after
@@ -171,9 +173,12 @@ class SweepDriver:
         self.emit_stash()
 
     async def _collect(self, call: Call, expected: Expected, fut, label: str, on_first):
-        """Wait for the answer of one ~/step call and its ``call.ticks`` batches; return the
-        last batch. ``on_first()`` runs once the first batch is in (the sim is then busy in
-        this call's ticks)."""
+        """
+        Wait for the answer of one ~/step call and its ``call.ticks`` batches.
+
+        Return the last batch. ``on_first()`` runs once the first batch is in (the sim is then busy
+        in this call's ticks).
+        """
         got = 0
         last = None
         stream = self.run.stream
@@ -197,8 +202,8 @@ class SweepDriver:
             if fut.done():
                 r = fut.result()
                 if not r.success:
-                    reply = I.read_sim_reply(r.message)
-                    if reply['status'] == I.REPLY_FAULT:
+                    reply = ifc.read_sim_reply(r.message)
+                    if reply['status'] == ifc.REPLY_FAULT:
                         raise StepFault(reply['text'])
                     raise SweepError(f'{label}{self.run.cfg.sim_node}/step failed: '
                                      f'{reply["text"]}')
@@ -216,8 +221,12 @@ class SweepDriver:
 
     # ------------------------------------------------------------------ live
     async def sweep_live(self) -> None:
-        """Every point on a playing sim: set the speed, then measure from the first tick that
-        runs with it (the ticks before it, at the previous speed, are dropped)."""
+        """
+        Every point on a playing sim.
+
+        Set the speed, then measure from the first tick that runs with it (the ticks before it, at
+        the previous speed, are dropped).
+        """
         run, cfg = self.run, self.run.cfg
         n, tick = len(run.plan), run.tick_steps
         n_settle, n_avg = cfg.settle_steps // tick, cfg.average_steps // tick
@@ -239,8 +248,12 @@ class SweepDriver:
 
     async def _collect_live(self, expected: Expected, prev_rev, n_settle: int, n_avg: int,
                             label: str) -> list:
-        """The average window's batches: ``n_settle`` ticks after the first tick with the
-        point's revision are discarded, the next ``n_avg`` kept; later ones stay queued."""
+        """
+        Return the average window's batches.
+
+        ``n_settle`` ticks after the first tick with the point's revision are discarded, the next
+        ``n_avg`` kept; later ones stay queued.
+        """
         got = 0
         window = []
         stream = self.run.stream
@@ -254,8 +267,8 @@ class SweepDriver:
                     continue                 # published before the sweep's reset
                 self._check(stream.check_stream, h, s, label)
                 if got == 0 and expected.rev is not None \
-                        and int(h[I.H_REVISION]) != expected.rev \
-                        and int(h[I.H_REVISION]) == prev_rev:
+                        and int(h[ifc.H_REVISION]) != expected.rev \
+                        and int(h[ifc.H_REVISION]) == prev_rev:
                     continue                 # the previous speed, until the change lands
                 self._check(stream.check_run, h, s, expected, label)
                 if got == 0:

@@ -1,4 +1,5 @@
-"""sweep_node: the rig operator. Speed sweeps of ``sim_node`` through its public ROS interface.
+"""
+sweep_node: the rig operator. Speed sweeps of ``sim_node`` through its public ROS interface.
 
 The node never imports the sim. It talks to it only the way another process on another host
 would: rclpy's parameter client (the sim's ``set_parameters_atomically`` / ``get_parameters``
@@ -64,7 +65,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
 
-from ..common import interface as I
+from ..common import interface as ifc
 from ..common.files import atomic_write, atomic_write_text, os_error_text
 from ..model.params import ParameterError
 from ..response.sidefile import write_side_file
@@ -84,9 +85,9 @@ WATCHDOG_S = 0.1
 
 def point_message(row: dict) -> Float64MultiArray:
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label='sweep_point', size=I.POINT_SIZE,
-                                          stride=I.POINT_SIZE)]
-    msg.data = I.point_values(row)
+    msg.layout.dim = [MultiArrayDimension(label='sweep_point', size=ifc.POINT_SIZE,
+                                          stride=ifc.POINT_SIZE)]
+    msg.data = ifc.point_values(row)
     return msg
 
 
@@ -118,14 +119,14 @@ class SweepNode(NamesUnknownParameters, Node):
         # wait, and the executor waits about twenty times a point
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
         deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        self._pub_odte = self.create_publisher(JointState, I.SWEEP_ODTE, deep,
+        self._pub_odte = self.create_publisher(JointState, ifc.SWEEP_ODTE, deep,
                                                event_callbacks=quiet)
-        self._pub_point = self.create_publisher(Float64MultiArray, I.SWEEP_POINT, deep,
+        self._pub_point = self.create_publisher(Float64MultiArray, ifc.SWEEP_POINT, deep,
                                                 event_callbacks=quiet)
-        self._pub_summary = self.create_publisher(String, I.SWEEP_SUMMARY, QoSProfile(
+        self._pub_summary = self.create_publisher(String, ifc.SWEEP_SUMMARY, QoSProfile(
             depth=1, reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL), event_callbacks=quiet)
-        self._pub_diag = self.create_publisher(DiagnosticArray, I.DIAGNOSTICS, 10,
+        self._pub_diag = self.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS, 10,
                                                event_callbacks=quiet)
         self.create_service(Trigger, SRV_START, self._srv_start)
         self.create_service(Trigger, SRV_STOP, self._srv_stop)
@@ -261,7 +262,7 @@ class SweepNode(NamesUnknownParameters, Node):
             pub.wait_for_all_acked(Duration(seconds=timeout_s))
 
     def interrupt(self) -> None:
-        """A signal ends the process: keep what is measured, write the summary (no ROS calls)."""
+        """End at a signal: keep what is measured and write the summary (no ROS calls)."""
         if self._state != 'running':
             return
         if self._task is not None and not self._task.done():

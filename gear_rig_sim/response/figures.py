@@ -1,4 +1,5 @@
-"""Figures of a sweep's response analysis, from the sweep rows and the side file (matplotlib Agg).
+"""
+Figures of a sweep's response analysis, from the sweep rows and the side file (matplotlib Agg).
 
 * :func:`waterfall_png`: DTE frequency against mesh frequency, colour = amplitude in dB re 1 um,
   up and down sweeps side by side, with the 0.5x, 1x, 2x and 3x mesh-order lines.
@@ -44,8 +45,11 @@ def _edges(centres: np.ndarray) -> np.ndarray:
 
 def waterfall_png(rows, side: SideFile, path, max_order: float = 3.5, freq_cells: int = 400
                   ) -> Path:
-    """Write the waterfall of the up and down sweeps. Each point's spectrum is binned onto
-    ``freq_cells`` DTE-frequency cells (the largest amplitude in a cell is shown)."""
+    """
+    Write the waterfall of the up and down sweeps. Each point's spectrum is binned onto.
+
+    ``freq_cells`` DTE-frequency cells (the largest amplitude in a cell is shown).
+    """
     dirs = _directions(rows, side)
     fm_all = side['mesh_frequency_hz']
     f_top = max_order * float(np.nanmax(fm_all))
@@ -136,8 +140,12 @@ def _save(fig, path) -> Path:
 
 
 def write_figures(rows, side: SideFile, path_for) -> list[Path]:
-    """The waterfall, the bifurcation-style diagram and the Poincare section of the point of
-    largest ODTE; ``path_for(kind)`` names each file (kind: waterfall, bifurcation, poincare)."""
+    """
+    Return the waterfall.
+
+    The bifurcation-style diagram and the Poincare section of the point of largest ODTE;
+    ``path_for(kind)`` names each file (kind: waterfall, bifurcation, poincare).
+    """
     out = [waterfall_png(rows, side, path_for('waterfall')),
            bifurcation_png(rows, side, path_for('bifurcation'))]
     ok = [i for i, r in enumerate(rows) if r.get('status', 'ok') == 'ok']

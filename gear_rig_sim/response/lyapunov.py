@@ -1,4 +1,5 @@
-"""Largest Lyapunov exponent of a sweep point from the rig's own kernel (Benettin's method).
+"""
+Largest Lyapunov exponent of a sweep point from the rig's own kernel (Benettin's method).
 
 Two copies of the state run side by side on the same clock (same step T/N as the Poincare
 section, so each renormalisation falls on a section point). Their separation is measured on the
@@ -40,7 +41,7 @@ def _distance(ya, yb, clock, p, scale, ra, rb):
 
 @njit(cache=True)
 def _benettin(ya, clock, p, n_steps, periods, discard, scale, eps, direction, history):
-    """Returns (sum of logs over counted periods, periods counted). Mutates its arguments."""
+    """Return (sum of logs over counted periods, periods counted). Mutates its arguments."""
     d_out = np.empty(0)
     acc = np.zeros(K.A_SIZE)
     ra = np.empty(scale.shape[0])
@@ -89,7 +90,8 @@ class LyapunovEstimate:
 def largest_lyapunov(model: GearPair, y: np.ndarray, clock: np.ndarray, periods: int,
                      scale: np.ndarray, discard: int = 10, eps: float = 1e-7,
                      seed: int = 0, min_steps_per_period: int = 1) -> LyapunovEstimate:
-    """Benettin's estimate over ``periods`` forcing periods from copies of ``y`` and ``clock``.
+    """
+    Benettin's estimate over ``periods`` forcing periods from copies of ``y`` and ``clock``.
 
     ``scale`` is the per-coordinate normaliser of the reduced state (the section's orbit
     scale); ``eps`` is the perturbation in those units (1e-7 of the orbit's range: far above

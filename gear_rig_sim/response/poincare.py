@@ -1,4 +1,5 @@
-"""Poincare sections of the rig's response, exact in time, and their classification.
+"""
+Poincare sections of the rig's response, exact in time, and their classification.
 
 **Forcing period.** The equations are periodic in time with the mesh stiffness (1/fm) and, with an
 excitation of order p, with the excitation (Z / (p fm)); their common period is
@@ -68,7 +69,7 @@ def steps_per_period(period: float, dt: float, minimum: int = 1) -> int:
 
 @njit(cache=True)
 def reduced_into(y, clock, p, out):
-    """The coordinates the dynamics depend on (see the module docstring), in m and m/s."""
+    """Fill ``out`` with the coordinates the dynamics depend on (module docstring), m and m/s."""
     r1 = p[K.P_R1]
     r2 = p[K.P_R2]
     out[0] = r1 * y[0] - r2 * y[1]
@@ -92,7 +93,7 @@ def reduced_size(model: GearPair) -> int:
 
 
 def reduced_state(model: GearPair, y: np.ndarray, clock: np.ndarray) -> np.ndarray:
-    """The section coordinates of one state (m, m/s): see the module docstring."""
+    """Return the section coordinates of one state (m, m/s): see the module docstring."""
     out = np.empty(reduced_size(model))
     reduced_into(np.asarray(y, float), np.asarray(clock, float), model.p, out)
     return out
@@ -105,7 +106,8 @@ def is_velocity(model: GearPair) -> np.ndarray:
 
 @njit(cache=True)
 def _strobe(y, clock, p, n_steps, periods, points, dte_out):
-    """Advance ``periods`` times ``n_steps`` steps, recording the reduced state at each strobe.
+    """
+    Advance ``periods`` times ``n_steps`` steps, recording the reduced state at each strobe.
 
     ``points[0]`` is the start; returns how many periods completed before a fault (if any).
     """
@@ -157,7 +159,8 @@ class Section:
 
 def align_to_forcing_phase(model: GearPair, y: np.ndarray, clock: np.ndarray,
                            min_steps: int = 1) -> bool:
-    """Advance ``y``, ``clock`` (in place: pass copies) to the next forcing phase 0.
+    """
+    Advance ``y``, ``clock`` (in place: pass copies) to the next forcing phase 0.
 
     Forcing phase 0 is a mesh phase that is a whole multiple of the forcing period's mesh
     cycles, so sections of different points (and of the up and down sweeps) strobe at the same
@@ -179,9 +182,13 @@ def align_to_forcing_phase(model: GearPair, y: np.ndarray, clock: np.ndarray,
 
 
 def strobe_copy(model: GearPair, y: np.ndarray, clock: np.ndarray, min_steps_per_period: int = 1):
-    """What a run strobed once per forcing period needs: ``(T, N, p, y, clock)``, with N steps
-    of T/N in the copy ``p`` of the kernel vector, and copies of the state and clock whose speed
-    target is pinned to the current fm (a ramp in progress does not carry into the copy)."""
+    """
+    Return what a run strobed once per forcing period needs.
+
+    ``(T, N, p, y, clock)``, with N steps of T/N in the copy ``p`` of the kernel vector, and copies
+    of the state and clock whose speed target is pinned to the current fm (a ramp in progress does
+    not carry into the copy).
+    """
     period = forcing_period(model, float(clock[K.C_FM]))
     n = steps_per_period(period, model.dt, min_steps_per_period)
     p = model.p.copy()
@@ -194,7 +201,8 @@ def strobe_copy(model: GearPair, y: np.ndarray, clock: np.ndarray, min_steps_per
 
 def poincare_section(model: GearPair, y: np.ndarray, clock: np.ndarray, periods: int,
                      min_steps_per_period: int = 1, align: bool = True) -> Section:
-    """Run ``periods`` forcing periods on copies of ``y`` and ``clock`` (never mutated).
+    """
+    Run ``periods`` forcing periods on copies of ``y`` and ``clock`` (never mutated).
 
     With ``align`` the copy first runs to the next forcing phase 0 (less than one period), so
     the section's phase is the same at every point. The copy's speed target is pinned to its
@@ -224,7 +232,7 @@ class Tolerances:
 
 
 def repeat_error(z: np.ndarray, n: int) -> float:
-    """max over k and coordinates of |z[k+n] - z[k]|."""
+    """Return the max over k and coordinates of |z[k+n] - z[k]|."""
     if len(z) <= n:
         return math.inf
     return float(np.abs(z[n:] - z[:-n]).max())
@@ -243,7 +251,8 @@ def section_period(z: np.ndarray, tol: Tolerances = Tolerances()) -> int:
 
 
 def section_divergence(z: np.ndarray, horizon: int = 3) -> float:
-    """Median log growth per iterate of the distance between nearest neighbours on the section.
+    """
+    Median log growth per iterate of the distance between nearest neighbours on the section.
 
     On an invariant circle (quasi-periodic) the map is conjugate to a rotation, so neighbours
     stay neighbours and the rate is ~0; on a chaotic attractor they separate at roughly the
@@ -270,7 +279,8 @@ def section_divergence(z: np.ndarray, horizon: int = 3) -> float:
 def classify_section(points: np.ndarray, scale: np.ndarray | None = None,
                      lyapunov_per_period: float | None = None,
                      tol: Tolerances = Tolerances()) -> tuple[str, int]:
-    """(response_class, poincare_period) of a section (rows = successive strobes).
+    """
+    (response_class, poincare_period) of a section (rows = successive strobes).
 
     ``scale`` divides each coordinate (the orbit's range; default: the section's own range,
     with a floor). ``lyapunov_per_period`` (largest exponent times T) decides between chaotic

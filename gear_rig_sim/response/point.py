@@ -1,4 +1,5 @@
-"""The per-point entry point of the response analysis, and a sweep loop that calls it.
+"""
+The per-point entry point of the response analysis, and a sweep loop that calls it.
 
 :func:`analyse_point` takes the state right after a sweep point's averaging window and the
 window's DTE samples, and returns the analysis columns (:data:`ANALYSIS_COLUMNS`) plus the arrays
@@ -37,7 +38,8 @@ SIDE_KEYS = ('spectrum_amplitude_m', 'spectrum_resolution_hz', 'spectrum_span_s'
 
 @dataclass(frozen=True)
 class AnalysisSettings:
-    """What :func:`analyse_point` computes, and what it may cost.
+    """
+    What :func:`analyse_point` computes, and what it may cost.
 
     Poincare window: ``poincare_periods`` forcing periods of ``N = max(ceil(T/dt),
     min_steps_per_period)`` steps of T/N, but never more than ``max_section_steps`` steps in
@@ -66,7 +68,7 @@ class AnalysisSettings:
 
 
 def nan_result(reason: str = 'undetermined') -> dict:
-    """The analysis columns of a point that could not be analysed (a fault)."""
+    """Return the analysis columns of a point that could not be analysed (a fault)."""
     out: dict[str, Any] = {c: float('nan') for c in ANALYSIS_COLUMNS}
     out['response_class'] = reason
     out['poincare_period'] = 0
@@ -75,8 +77,12 @@ def nan_result(reason: str = 'undetermined') -> dict:
 
 def analyse_point(model: GearPair, y: np.ndarray, clock: np.ndarray, dte_window: np.ndarray,
                   settings: AnalysisSettings = AnalysisSettings()) -> dict:
-    """Order amplitudes, response class, Poincare period and (for non-periodic points) the
-    largest Lyapunov exponent of one sweep point. ``y`` and ``clock`` are not mutated."""
+    """
+    Order amplitudes, response class.
+
+    Poincare period and (for non-periodic points) the largest Lyapunov exponent of one sweep point.
+    ``y`` and ``clock`` are not mutated.
+    """
     fm = float(clock[K.C_FM])
     teeth = int(model.values['gear1_teeth'])
     out = nan_result()
@@ -145,7 +151,7 @@ def analyse_point(model: GearPair, y: np.ndarray, clock: np.ndarray, dte_window:
 
 
 def empty_side() -> dict:
-    """The side-file arrays of a point without analysis."""
+    """Return the side-file arrays of a point without analysis."""
     return {'spectrum_amplitude_m': np.empty(0), 'spectrum_resolution_hz': float('nan'),
             'spectrum_span_s': float('nan'), 'poincare_dte_m': np.empty(0),
             'poincare_dte_rate_m_per_s': np.empty(0), 'poincare_periods_run': 0,
@@ -153,7 +159,7 @@ def empty_side() -> dict:
 
 
 def parse_analysis_value(column: str, text: str):
-    """A CSV cell of an analysis column back to its type (for readers of the sweep CSV)."""
+    """Return a CSV cell of an analysis column back to its type (for readers of the sweep CSV)."""
     if column == 'response_class':
         return text
     if column == 'poincare_period':

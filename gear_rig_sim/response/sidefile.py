@@ -1,4 +1,5 @@
-"""The analysis side file: full spectra and Poincare sections of a sweep, one row per point (.npz).
+"""
+The analysis side file: full spectra and Poincare sections of a sweep, one row per point (.npz).
 
 The CSV holds four amplitudes a point; the side file holds what the figures need. Per point i:
 
@@ -35,8 +36,12 @@ def _pad(arrays, dtype) -> tuple[np.ndarray, np.ndarray]:
 
 def write_side_file(path, rows: list[dict], side: list[dict], settings, gear1_teeth: int,
                     dt: float) -> Path:
-    """Write the side file for ``rows`` (sweep rows with the analysis columns) and ``side``
-    (the per-point arrays of :func:`~gear_rig_sim.response.point.analyse_point`)."""
+    """
+    Write the side file for ``rows`` and ``side``.
+
+    ``rows`` are sweep rows with the analysis columns, ``side`` the per-point arrays of
+    :func:`~gear_rig_sim.response.point.analyse_point`.
+    """
     if len(rows) != len(side):
         raise ValueError(f'{len(rows)} rows but {len(side)} side entries')
     path = Path(path)
@@ -93,8 +98,11 @@ class SideFile:
         return self.spectrum(i)[0] / self.arrays['mesh_frequency_hz'][i]
 
     def section(self, i: int, classified_only: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """(DTE m, DTE rate m/s) at the strobes of point i; ``classified_only`` drops the
-        discarded first part."""
+        """
+        (DTE m, DTE rate m/s) at the strobes of point i.
+
+        ``classified_only`` drops the discarded first part.
+        """
         n = int(self.arrays['poincare_points'][i])
         start = int(self.settings['poincare_discard_fraction'] * n) if classified_only else 0
         return (self.arrays['poincare_dte_m'][i, start:n],

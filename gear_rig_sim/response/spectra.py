@@ -1,4 +1,5 @@
-"""Order spectrum of the DTE from one averaging window's samples.
+"""
+Order spectrum of the DTE from one averaging window's samples.
 
 The averaging window of a sweep point (``average_steps`` samples at ``dt``) is in general not a
 whole number of periods of the response, so a plain FFT of it leaks. The treatment here:
@@ -75,8 +76,12 @@ class OrderSpectrum:
         return k
 
     def amplitude_at(self, mesh_order: float) -> float:
-        """Amplitude at ``mesh_order * fm``; with a tapered window, the largest bin within the
-        window's main lobe (the scalloping then is the window's, see the module docstring)."""
+        """
+        Amplitude at ``mesh_order * fm``.
+
+        With a tapered window, the largest bin within the window's main lobe (the scalloping then
+        is the window's, see the module docstring).
+        """
         k = self.bin_of(mesh_order)
         if self.window == 'rectangular':
             return float(self.amplitude[k])
@@ -85,9 +90,12 @@ class OrderSpectrum:
         return float(self.amplitude[lo:hi].max())
 
     def shaft_order_amplitudes(self, max_mesh_order: float = 3.5) -> tuple[np.ndarray, np.ndarray]:
-        """(shaft orders, amplitudes) of every shaft order up to ``max_mesh_order`` resolved by the
-        span: each is on a bin, because the span is a whole number of shaft revolutions whenever
-        it holds one (it cannot below fm = Z / window length; then the array is empty)."""
+        """
+        Return (shaft orders, amplitudes) of every shaft order up to ``max_mesh_order``.
+
+        Each is on a bin, because the span is a whole number of shaft revolutions whenever it
+        holds one (it cannot below fm = Z / window length; then the arrays are empty).
+        """
         per_shaft = self.span_s * self.mesh_frequency_hz / self.gear1_teeth  # bins per shaft order
         if per_shaft < 1.0 - 1e-9:
             return np.empty(0), np.empty(0)
@@ -102,13 +110,14 @@ _MAIN_LOBE_BINS = {'hann': 1, 'flattop': 4}
 
 
 def base_period(mesh_frequency: float, gear1_teeth: int) -> float:
-    """lcm(2, Z) / fm: the shortest span on which mesh order 0.5 and every shaft order are bins."""
+    """Lcm(2, Z) / fm: the shortest span on which mesh order 0.5 and every shaft order are bins."""
     return math.lcm(2, int(gear1_teeth)) / mesh_frequency
 
 
 def whole_period_span(n_samples: int, dt: float, mesh_frequency: float, gear1_teeth: int
                       ) -> tuple[float, int]:
-    """(span s, L): the longest whole number of base periods within ``n_samples * dt``.
+    """
+    (span s, L): the longest whole number of base periods within ``n_samples * dt``.
 
     Falls back to whole pairs of mesh periods (2 / fm, so 0.5 order stays a bin; shaft orders are
     then not resolved) when the window is shorter than one base period.
@@ -137,7 +146,8 @@ def resample_span(x: np.ndarray, dt: float, span: float, degree: int = SPLINE_DE
 
 def order_spectrum(dte: np.ndarray, dt: float, mesh_frequency: float, gear1_teeth: int,
                    window: str = 'rectangular', degree: int = SPLINE_DEGREE) -> OrderSpectrum:
-    """The single-sided amplitude spectrum of the window's DTE samples on whole base periods.
+    """
+    Return the single-sided amplitude spectrum of the window's DTE samples on whole base periods.
 
     ``dte[i]`` is taken at time ``i * dt`` (a constant time shift changes only phases).
     """

@@ -1,4 +1,5 @@
-"""One way to run a list of independent tasks: on the local process pool or on a Dask cluster.
+"""
+One way to run a list of independent tasks: on the local process pool or on a Dask cluster.
 
 :func:`run_tasks` is what ``batch_sweep``, ``paper_study``, ``continuation`` and ``regime_map``
 share. A task is ``fn(item)`` with ``fn`` a module-level function (it is sent by reference and
@@ -115,7 +116,7 @@ _tasks_run = 0                  # per process: the order of a task on its worker
 
 
 def _call(fn: Callable, item: Any, index: int) -> tuple[Any, TaskStat]:
-    """The task as it runs on a worker: fn's result (or a TaskError) and its timing."""
+    """Return the task as it runs on a worker: fn's result (or a TaskError) and its timing."""
     global _tasks_run
     _tasks_run += 1
     t0 = time.perf_counter()
@@ -143,7 +144,8 @@ def run_tasks(fn: Callable, items: Sequence, *, cluster: Cluster | None = None,
               log: Callable[[str], None] | None = None, progress_stream=None,
               label: str = '', retries: int = DEFAULT_RETRIES, warm_up: bool = True,
               stats: list | None = None) -> list:
-    """Run ``fn(item)`` for every item; the results (or :class:`TaskError`) in the order given.
+    """
+    Run ``fn(item)`` for every item; the results (or :class:`TaskError`) in the order given.
 
     ``weights`` (points per task) feed the progress line drawn on ``progress_stream`` when it
     is a terminal; ``log`` gets the one-off messages (the dashboard address); ``stats``, if a

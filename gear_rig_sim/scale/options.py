@@ -1,4 +1,5 @@
-"""``--cluster`` and ``--cluster-timeout``: the one reading of them for every command.
+"""
+``--cluster`` and ``--cluster-timeout``: the one reading of them for every command.
 
 ``batch_sweep``, ``paper_study``, ``continuation`` and ``regime_map`` add the options with
 :func:`add_cluster_arguments` and read them with :func:`cluster_from_args`; a bad value is a
@@ -64,7 +65,7 @@ def parse_cluster(text: str | None, timeout: str | None = None) -> Cluster | Non
 
 
 def cluster_from_args(args, jobs=None) -> Cluster | None:
-    """The Cluster the options name (None: the local pool); ``--jobs`` is for the pool only."""
+    """Return the Cluster the options name (None: the local pool); ``--jobs`` is for the pool only."""
     cluster = parse_cluster(getattr(args, 'cluster', None), getattr(args, 'cluster_timeout', None))
     if cluster is not None and jobs is not None:
         raise ParameterError('jobs', 'sets the local pool\'s processes; with --cluster the '

@@ -1,4 +1,5 @@
-"""The Dask worker plugin that warms a worker up once, when it joins (imports ``distributed``).
+"""
+The Dask worker plugin that warms a worker up once, when it joins (imports ``distributed``).
 
 Registered by :func:`backend.run_tasks` under one fixed name and as idempotent, so a second
 command against the same cluster does not register it again, and workers that join later run

@@ -1,4 +1,5 @@
-"""The console line of a multi-case run: cases done of total, points per second and an ETA.
+r"""
+The console line of a multi-case run: cases done of total, points per second and an ETA.
 
 It draws only when its stream is a terminal, overwriting itself with ``\\r``; on a pipe or a
 file it writes nothing, so logs and tests see only the commands' own lines. Other output goes
@@ -52,7 +53,7 @@ class ProgressLine:
             self.stream.flush()
 
     def write(self, text: str) -> None:
-        """A line of other output, without tearing the progress line."""
+        """Write a line of other output without tearing the progress line."""
         self.clear()
         self.stream.write(text)
         self.stream.flush()

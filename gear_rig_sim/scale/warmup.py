@@ -1,4 +1,5 @@
-"""Loading (or compiling) the numba kernels once per worker process, before its first task.
+"""
+Loading (or compiling) the numba kernels once per worker process, before its first task.
 
 A Dask worker runs :func:`warm_up` from :class:`backend.WarmUp` when it joins (or when the
 plugin is registered), so no task pays for it. The kernels are ``cache=True``: on a machine

@@ -1,4 +1,5 @@
-"""The sweep grid: one validator for every route in, and the one place for the grid presets.
+"""
+The sweep grid: one validator for every route in, and the one place for the grid presets.
 
 A sweep visits ``fm_n = f_start * ratio**n`` for every n with ``fm_n <= f_stop``, up, down or
 up and then down. :func:`frequency_grid` is the only check of a grid; ``batch_sweep``,
@@ -45,7 +46,8 @@ STUDY_QUICK = GridPreset(1200.0, 4500.0, 1.05, 5000, 2000)
 
 def frequency_grid(f_start: float, f_stop: float, ratio: float,
                    max_points: int = MAX_POINTS) -> np.ndarray:
-    """fm_n = f_start * ratio**n for every n with fm_n <= f_stop (f_start == f_stop: one point).
+    """
+    fm_n = f_start * ratio**n for every n with fm_n <= f_stop (f_start == f_stop: one point).
 
     The frequencies must lie in the sim's own mesh_frequency range, and the grid may have at
     most ``max_points`` points: a larger one is refused before anything runs, with its count.
@@ -89,7 +91,7 @@ def sweep_plan(f_start, f_stop, ratio, direction, max_points: int = MAX_POINTS
 
 
 def check_windows(settle_steps, average_steps, max_average: int | None = None) -> None:
-    """The per-point windows: whole numbers of steps, settle >= 0, average >= 1."""
+    """Check the per-point windows: whole numbers of steps, settle >= 0, average >= 1."""
     for name, v, lo in (('settle_steps', settle_steps, 0), ('average_steps', average_steps, 1)):
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
             raise ParameterError(name, f'{v!r} must be a whole number of steps (>= {lo})')
@@ -99,5 +101,5 @@ def check_windows(settle_steps, average_steps, max_average: int | None = None) -
 
 
 def mesh_frequency_limit() -> float:
-    """The sim's own upper bound on mesh_frequency [Hz]."""
+    """Return the sim's own upper bound on mesh_frequency [Hz]."""
     return float(BY_NAME['mesh_frequency'].maximum)

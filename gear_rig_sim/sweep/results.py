@@ -1,4 +1,5 @@
-"""The sweep's result files: one CSV schema with its writer, appender and reader.
+"""
+The sweep's result files: one CSV schema with its writer, appender and reader.
 
 The CSV has one row per point, in the order the sweep ran, with the columns of
 :data:`CSV_COLUMNS`. Floats are written as ``repr(float(v))``, the shortest text that reads back
@@ -94,5 +95,5 @@ def read_csv(path) -> list[dict]:
 
 
 def summary_text(summary: dict) -> str:
-    """A sweep summary as the JSON text written beside the CSV and published by sweep_node."""
+    """Return a sweep summary as the JSON text written beside the CSV and published by sweep_node."""
     return json.dumps(summary, indent=2, default=float) + '\n'

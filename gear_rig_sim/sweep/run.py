@@ -1,4 +1,5 @@
-"""One ROS sweep's state, made in one place, and the summary it ends with.
+"""
+One ROS sweep's state, made in one place, and the summary it ends with.
 
 ``sweep_node`` makes a :class:`SweepRun` when a sweep starts and keeps everything that belongs
 to that sweep in it (the plan, the rows, the stream position, the settings to restore, the wall
@@ -53,7 +54,7 @@ class SweepRun:
         return [[self.tick_steps, (cfg.settle_steps + cfg.average_steps) // (self.tick_steps or 1)]]
 
     def summary(self, outcome: str, error: str | None) -> dict:
-        """The JSON summary: the sweep's jumps, bands and peaks, how it ended, its inputs."""
+        """Return the JSON summary: the sweep's jumps, bands and peaks, how it ended, its inputs."""
         cfg, plan = self.cfg, self.plan
         out = summarize(list(self.rows))
         now = time.monotonic()
@@ -90,7 +91,7 @@ class SweepRun:
         return out
 
     def report(self, outcome: str, summary: dict) -> str:
-        """The one log line a finished sweep leaves."""
+        """Return the one log line a finished sweep leaves."""
         cfg = self.cfg
         jumps = ', '.join(f'{d} {len(j)}' for d, j in summary['jumps'].items()) or 'none'
         return (f'sweep {outcome}: {len(self.rows)}/{len(self.plan)} points in '

@@ -1,4 +1,5 @@
-"""Offline speed sweeps: increasing, decreasing or both, on a constant-ratio grid, without ROS.
+"""
+Offline speed sweeps: increasing, decreasing or both, on a constant-ratio grid, without ROS.
 
 At each point the mesh frequency is set (the phases carry over), ``settle_steps`` are discarded
 and ``average_steps`` are measured. Each point continues from the previous state; the down sweep
@@ -22,6 +23,7 @@ from .results import CSV_COLUMNS
 @dataclass
 class SweepSpec:
     """One offline sweep: model values plus the grid and the windows."""
+
     values: dict = field(default_factory=dict)
     f_start: float = PAPER.f_start
     f_stop: float = PAPER.f_stop
@@ -46,13 +48,13 @@ class SweepSpec:
 
 
 def point_row(direction: str, index: int, f: float, teeth: int) -> dict:
-    """The leading columns of a point's row."""
+    """Return the leading columns of a point's row."""
     return {'direction': direction, 'point': index, 'mesh_frequency_hz': f,
             'shaft_speed_rpm': 60.0 * f / teeth}
 
 
 def fault_row(row: dict, reason: str, analysis: bool = False) -> dict:
-    """A point that hit a numerical fault: NaN statistics and the reason."""
+    """Return a point that hit a numerical fault: NaN statistics and the reason."""
     row.update({k: float('nan') for k in CSV_COLUMNS if k not in row})
     row['status'] = f'fault: {reason}'
     if analysis:
@@ -72,7 +74,8 @@ class SweepInterrupted(KeyboardInterrupt):
 
 def run_sweep(spec: SweepSpec, progress: Callable[[int, int, dict], None] | None = None,
               side: list | None = None) -> list[dict]:
-    """Run one sweep and return a row per point (the CSV columns).
+    """
+    Run one sweep and return a row per point (the CSV columns).
 
     With ``spec.analysis`` every row also has the analysis columns, computed on copies of the
     state after the averaging window (the sweep itself is the same bit for bit), and ``side``
@@ -123,7 +126,8 @@ def _run(spec, progress, side, rows) -> list[dict]:
 
 
 def run_case(spec: SweepSpec) -> tuple[list[dict], list[dict] | None]:
-    """One sweep as one task: its rows, and with analysis the side-file arrays per point.
+    """
+    One sweep as one task: its rows, and with analysis the side-file arrays per point.
 
     The unit of work of :func:`gear_rig_sim.scale.backend.run_tasks`, on the local process pool
     or a Dask worker: inputs and outputs are plain data, so a task writes nothing where it runs.

@@ -1,4 +1,5 @@
-"""The sweep node's settings: its parameter table and the checked configuration, without ROS.
+"""
+The sweep node's settings: its parameter table and the checked configuration, without ROS.
 
 ``sweep_node`` declares exactly :data:`PARAMETERS` (through ``nodes/ros_params.py``), its docs
 table is generated from them, and :func:`make_config` turns a complete set of values into a
@@ -96,6 +97,7 @@ BY_NAME: dict[str, Param] = {p.name: p for p in PARAMETERS}
 @dataclass
 class SweepConfig:
     """Validated sweep settings (the node's parameters)."""
+
     sim_node: str
     f_start: float
     f_stop: float
@@ -125,11 +127,11 @@ class SweepConfig:
 
     @property
     def side_path(self) -> Path:
-        """The analysis side file, named as batch_sweep names it beside its CSV."""
+        """Return the analysis side file, named as batch_sweep names it beside its CSV."""
         return Path(self.output_dir) / f'{self.output_name}_spectra.npz'
 
     def plan(self, teeth: int) -> list[tuple[str, float]]:
-        """The points in mesh frequency; rpm speeds are converted with the sim's gear1_teeth."""
+        """Return the points in mesh frequency; rpm speeds are converted with the sim's gear1_teeth."""
         scale = teeth / 60.0 if self.speed_unit == 'rpm' else 1.0
         return sweep_plan(self.f_start * scale, self.f_stop * scale, self.ratio, self.direction)
 
@@ -146,7 +148,7 @@ def resolve_node_name(name: str, namespace: str) -> str:
 
 
 def _sim_values(v: Mapping[str, Any]) -> tuple[dict, list]:
-    """What the sweep sets on the sim: sim_parameters plus the shorthands, checked."""
+    """Return what the sweep sets on the sim: sim_parameters plus the shorthands, checked."""
     sim_values: dict = {}
     texts = [t for t in v['sim_parameters'] if t.strip()]
     for text in texts:
@@ -178,8 +180,11 @@ def _sim_values(v: Mapping[str, Any]) -> tuple[dict, list]:
 
 
 def make_config(values: Mapping[str, Any], namespace: str = '/') -> SweepConfig:
-    """Check a complete set of sweep parameter values; raise ParameterError naming the first bad
-    one. Names outside the table (rclpy's own) are ignored."""
+    """
+    Check a complete set of sweep parameter values; raise ParameterError naming the first bad one.
+
+    Names outside the table (rclpy's own) are ignored.
+    """
     v = check_values({k: x for k, x in values.items() if k in BY_NAME}, BY_NAME)
     f_start, f_stop, points, ratio = v['f_start'], v['f_stop'], v['points'], v['ratio']
     if points == 1:

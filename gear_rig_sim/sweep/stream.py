@@ -1,4 +1,5 @@
-"""The ``dte_batch`` stream as a sweep reads it: every batch checked, and a point's row from them.
+"""
+The ``dte_batch`` stream as a sweep reads it: every batch checked, and a point's row from them.
 
 A sweep through ROS measures nothing itself. It reads the sim's lossless ``dte_batch`` stream
 (layout in :mod:`gear_rig_sim.common.interface`) and checks every batch, so that a lost, foreign
@@ -19,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..common import interface as I
+from ..common import interface as ifc
 from ..model import kernel as K
 from ..model.gear_pair import GearPair
 from ..model.metrics import accumulate_samples, from_accumulator
@@ -34,6 +35,7 @@ class StreamError(RuntimeError):
 @dataclass
 class Expected:
     """What the batches of one ~/step call must show."""
+
     f: float                 # commanded mesh frequency [Hz]
     steps: int               # samples per batch (the tick length)
     rev: int | None          # parameter revision in force (None: take the first batch's)
@@ -52,20 +54,20 @@ class BatchStream:
         self.steps = 0               # samples received
 
     def is_stale(self, header) -> bool:
-        """Published before the sweep's reset (still queued from a playing sim)."""
-        return int(header[I.H_SEQUENCE]) < self.next_seq
+        """Tell whether a batch was published before the sweep's reset (queued from a playing sim)."""
+        return int(header[ifc.H_SEQUENCE]) < self.next_seq
 
     def check(self, h, s, expected: Expected, label: str) -> None:
         self.check_stream(h, s, label)      # a gap first: it explains whatever follows
         self.check_run(h, s, expected, label)
 
     def check_run(self, h, s, expected: Expected, label: str) -> None:
-        """The batch ran as the sweep commanded: tick size, revision, mesh frequency."""
-        seq = int(h[I.H_SEQUENCE])
+        """Check that the batch ran as the sweep commanded: tick size, revision, frequency."""
+        seq = int(h[ifc.H_SEQUENCE])
         if s.size != expected.steps:
             raise StreamError(f'{label}dte_batch {seq} has {s.size} samples, expected a tick '
                               f'of {expected.steps}')
-        rev = int(h[I.H_REVISION])
+        rev = int(h[ifc.H_REVISION])
         if expected.rev is None:             # the first batch after the reset
             expected.rev = rev
         elif rev != expected.rev:
@@ -73,30 +75,30 @@ class BatchStream:
                               f'expected {expected.rev}: another client changed the sim '
                               'during the sweep')
         f = expected.f
-        if h[I.H_MESH_FREQUENCY] != f or h[I.H_MESH_FREQUENCY_END] != f:
-            raise StreamError(f'{label}dte_batch {seq} ran at {h[I.H_MESH_FREQUENCY]!r} .. '
-                              f'{h[I.H_MESH_FREQUENCY_END]!r} Hz, commanded {f!r} Hz')
+        if h[ifc.H_MESH_FREQUENCY] != f or h[ifc.H_MESH_FREQUENCY_END] != f:
+            raise StreamError(f'{label}dte_batch {seq} ran at {h[ifc.H_MESH_FREQUENCY]!r} .. '
+                              f'{h[ifc.H_MESH_FREQUENCY_END]!r} Hz, commanded {f!r} Hz')
 
     def check_stream(self, h, s, label: str) -> None:
-        """The batch is the next one of the sweep's epoch: nothing lost, nothing re-initialised."""
-        seq = int(h[I.H_SEQUENCE])
+        """Check that the batch is the next of the sweep's epoch: none lost, none re-initialised."""
+        seq = int(h[ifc.H_SEQUENCE])
         if seq != self.next_seq:
             raise StreamError(f'{label}lost dte_batch: expected sequence {self.next_seq}, '
                               f'got {seq}')
-        first = int(h[I.H_FIRST_STEP])
+        first = int(h[ifc.H_FIRST_STEP])
         if self.next_step is not None and first != self.next_step:
             raise StreamError(f'{label}dte_batch {seq} starts at step {first}, expected '
                               f'{self.next_step}')
-        if self.last_dte is not None and h[I.H_DTE_BEFORE] != self.last_dte:
+        if self.last_dte is not None and h[ifc.H_DTE_BEFORE] != self.last_dte:
             raise StreamError(f'{label}dte_batch {seq} does not continue the previous one '
                               '(H_DTE_BEFORE differs from its last sample)')
-        if int(h[I.H_EPOCH]) != self.epoch:
+        if int(h[ifc.H_EPOCH]) != self.epoch:
             raise StreamError(f'{label}the sim was re-initialised during the sweep (epoch '
-                              f'{int(h[I.H_EPOCH])}, the sweep reset it to {self.epoch})')
+                              f'{int(h[ifc.H_EPOCH])}, the sweep reset it to {self.epoch})')
         if self.half_backlash is None:
-            self.half_backlash = float(h[I.H_HALF_BACKLASH])
-            self.dt = float(h[I.H_DT])
-        elif h[I.H_HALF_BACKLASH] != self.half_backlash or h[I.H_DT] != self.dt:
+            self.half_backlash = float(h[ifc.H_HALF_BACKLASH])
+            self.dt = float(h[ifc.H_DT])
+        elif h[ifc.H_HALF_BACKLASH] != self.half_backlash or h[ifc.H_DT] != self.dt:
             raise StreamError(f'{label}backlash or dt changed during the sweep')
         self.next_seq = seq + 1
         self.next_step = first + s.size
@@ -105,28 +107,29 @@ class BatchStream:
 
 
 #: the kernel accumulator entries a dte_batch header carries (the samples give the others)
-_HEADER_SUMS = ((K.A_IN_DISENGAGED, I.H_CLUTCH_IN_DISENGAGED),
-                (K.A_OUT_DISENGAGED, I.H_CLUTCH_OUT_DISENGAGED),
-                (K.A_IN_EVENTS, I.H_CLUTCH_IN_EVENTS),
-                (K.A_OUT_EVENTS, I.H_CLUTCH_OUT_EVENTS),
-                (K.A_SUM_THETA1, I.H_SUM_THETA1), (K.A_SUM_THETA2, I.H_SUM_THETA2))
+_HEADER_SUMS = ((K.A_IN_DISENGAGED, ifc.H_CLUTCH_IN_DISENGAGED),
+                (K.A_OUT_DISENGAGED, ifc.H_CLUTCH_OUT_DISENGAGED),
+                (K.A_IN_EVENTS, ifc.H_CLUTCH_IN_EVENTS),
+                (K.A_OUT_EVENTS, ifc.H_CLUTCH_OUT_EVENTS),
+                (K.A_SUM_THETA1, ifc.H_SUM_THETA1), (K.A_SUM_THETA2, ifc.H_SUM_THETA2))
 
 
 def window_samples(batches) -> np.ndarray:
-    """The average window's DTE samples of a point's batches ``[(header, samples), ...]``."""
+    """Return the average window's DTE samples of a point's batches ``[(header, samples), ...]``."""
     return batches[-1][1] if len(batches) == 1 else np.concatenate([b[1] for b in batches])
 
 
 def point_row(direction: str, index: int, f: float, teeth: int, batches) -> tuple[dict, float]:
-    """A point's CSV row from the batches of its average window, and the sim time it ended.
+    """
+    Return a point's CSV row from the batches of its average window, and the sim time it ended.
 
     One batch (stepped mode) carries the kernel's own counters for the window; several (live
     mode) are summed. The DTE sums are rebuilt from the samples in the kernel's order.
     """
     row = leading_columns(direction, index, f, teeth)
     h0, h, s = batches[0][0], batches[-1][0], batches[-1][1]
-    acc = accumulate_samples(window_samples(batches), float(h0[I.H_DTE_BEFORE]),
-                             float(h0[I.H_HALF_BACKLASH]))
+    acc = accumulate_samples(window_samples(batches), float(h0[ifc.H_DTE_BEFORE]),
+                             float(h0[ifc.H_HALF_BACKLASH]))
     for a, k in _HEADER_SUMS:
         total = h0[k]
         for b in batches[1:]:
@@ -136,18 +139,19 @@ def point_row(direction: str, index: int, f: float, teeth: int, batches) -> tupl
     stats.pop('steps')
     row.update(stats)
     row['status'] = 'ok'
-    return row, float(h[I.H_FIRST_TIME] + (s.size - 1) * h[I.H_DT])
+    return row, float(h[ifc.H_FIRST_TIME] + (s.size - 1) * h[ifc.H_DT])
 
 
 def analyse_batches(model: GearPair, batches, settings: AnalysisSettings) -> tuple[dict, dict]:
-    """The analysis columns and side-file arrays of a point, from its window's batches.
+    """
+    Return the analysis columns and side-file arrays of a point, from its window's batches.
 
     The last batch's header carries the state the window ended in (``H_END_STATE``,
     ``H_END_CLOCK``); the analysis runs on copies of it with the window's samples, exactly as
     ``run_sweep`` runs it on its own state, so the columns are the same bit for bit.
     """
     h = batches[-1][0]
-    y = np.array(h[I.H_END_STATE:I.H_END_STATE + 6], dtype=float)
-    clock = np.array(h[I.H_END_CLOCK:I.H_END_CLOCK + 4], dtype=float)
+    y = np.array(h[ifc.H_END_STATE:ifc.H_END_STATE + 6], dtype=float)
+    clock = np.array(h[ifc.H_END_CLOCK:ifc.H_END_CLOCK + 4], dtype=float)
     res = analyse_point(model, y, clock, np.asarray(window_samples(batches)), settings)
     return {k: res[k] for k in ANALYSIS_COLUMNS}, {k: res[k] for k in SIDE_KEYS}

@@ -1,5 +1,9 @@
-"""Jumps, multi-valued bands and peaks of a swept ODTE curve (shared by batch_sweep, sweep_node
-and the paper study)."""
+"""
+Jumps.
+
+Multi-valued bands and peaks of a swept ODTE curve (shared by batch_sweep, sweep_node and the paper
+study).
+"""
 from __future__ import annotations
 
 import numpy as np
@@ -46,8 +50,11 @@ def runs_of(freqs, mask) -> list[list[float]]:
 
 
 def multivalued_bands(rows, tolerance=BAND_TOLERANCE, key='odte_m'):
-    """Contiguous runs of grid points where the up and down branches differ by more than
-    ``tolerance`` (relative to the smaller): a list of [lo, hi] in Hz, lowest first."""
+    """
+    Contiguous runs of grid points where the up and down branches differ by more than.
+
+    ``tolerance`` (relative to the smaller): a list of [lo, hi] in Hz, lowest first.
+    """
     fu, vu = branch(rows, 'up', key)
     fd, vd = branch(rows, 'down', key)
     down = {round(f, 6): v for f, v in zip(fd, vd)}
@@ -63,13 +70,13 @@ def multivalued_bands(rows, tolerance=BAND_TOLERANCE, key='odte_m'):
 
 
 def multivalued_band(rows, tolerance=BAND_TOLERANCE, key='odte_m'):
-    """The envelope [lowest, highest] Hz of :func:`multivalued_bands`, or None."""
+    """Return the envelope [lowest, highest] Hz of :func:`multivalued_bands`, or None."""
     bands = multivalued_bands(rows, tolerance, key)
     return [bands[0][0], bands[-1][1]] if bands else None
 
 
 def summarize(rows, jump_ratio=JUMP_RATIO, band_tolerance=BAND_TOLERANCE) -> dict:
-    """The sweep summary: jumps per direction, the multi-valued band and each branch's peak."""
+    """Return the sweep summary: jumps per direction, the multi-valued band and each branch's peak."""
     out = {'jump_ratio_threshold': jump_ratio, 'band_tolerance': band_tolerance,
            'points': len(rows), 'jumps': {}, 'peaks': {}}
     for d in ('up', 'down'):
@@ -86,6 +93,6 @@ def summarize(rows, jump_ratio=JUMP_RATIO, band_tolerance=BAND_TOLERANCE) -> dic
 
 
 def format_bands(summary) -> str:
-    """The multi-valued bands of a summary as text, e.g. ``1030-1149, 1270-2217 Hz``."""
+    """Return the multi-valued bands of a summary as text, e.g. ``1030-1149, 1270-2217 Hz``."""
     bands = summary.get('multivalued_bands_hz') or []
     return ', '.join(f'{lo:.0f}-{hi:.0f}' for lo, hi in bands) + ' Hz' if bands else 'none'

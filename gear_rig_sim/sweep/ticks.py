@@ -1,4 +1,5 @@
-"""How a ROS sweep cuts each point into ticks of the sim, so that its windows are exact.
+"""
+How a ROS sweep cuts each point into ticks of the sim, so that its windows are exact.
 
 The sim is paused and stepped: the average window is always exactly one tick
 (``steps_per_tick = average_steps``) and the settle window is as many ticks of the same length
@@ -41,6 +42,7 @@ def tick_plan(settle_steps: int, average_steps: int) -> list[tuple[int, int]]:
 @dataclass(frozen=True)
 class Call:
     """One ~/step call: ``ticks`` ticks of ``steps`` at mesh frequency ``f``."""
+
     point: int
     points: int
     direction: str

@@ -1,5 +1,7 @@
-"""The batch_sweep console script as a process: the same sweep as in process, exit 2 on bad
-input, and SIGINT that keeps the finished points.
+"""
+The batch_sweep console script as a process.
+
+The same sweep as in process, exit 2 on bad input, and SIGINT that keeps the finished points.
 """
 import json
 import os
@@ -24,7 +26,7 @@ TINY_SPEC = dict(f_start=2400.0, f_stop=2600.0, ratio=1.05, settle_steps=2000, a
 
 
 def console_script(name):
-    """The console script pip generated for this interpreter's environment."""
+    """Return the console script pip generated for this interpreter's environment."""
     path = Path(sys.prefix) / 'bin' / name
     if path.is_file():
         return str(path)

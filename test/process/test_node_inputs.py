@@ -1,6 +1,8 @@
-"""Every launch route into the installed sim_node and sweep_node refuses bad input with exit 2
-and one line naming the parameter (or the file) and the reason, never a traceback: ``-p`` and
-``--params-file``, started the way ``ros2 run`` starts them.
+"""
+Every launch route into the installed sim_node and sweep_node refuses bad input.
+
+Exit 2 and one line naming the parameter (or the file) and the reason, never a traceback:
+``-p`` and ``--params-file``, started the way ``ros2 run`` starts them.
 """
 import os
 

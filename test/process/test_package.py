@@ -25,7 +25,7 @@ NOT_SOURCE = {'.git', '.venv', 'build', 'install', 'log', 'runs', '.pytest_cache
 
 
 def declared_console_scripts():
-    """Executable names from setup.py's entry_points['console_scripts'] (a literal dict)."""
+    """Return the executable names from setup.py's entry_points['console_scripts'] (a literal dict)."""
     tree = ast.parse((REPO / 'setup.py').read_text(), filename='setup.py')
     for node in ast.walk(tree):
         if isinstance(node, ast.Call) and getattr(node.func, 'id', None) == 'setup':
@@ -60,7 +60,7 @@ def shebang_interpreter(script):
 
 
 def assert_runs_with_this_python(script):
-    """The generated script must use this interpreter's environment (the venv, in make test)."""
+    """Check that the generated script uses this interpreter's environment (the venv)."""
     interpreter = shebang_interpreter(script)
     assert os.access(interpreter, os.X_OK), f'{script}: interpreter {interpreter} missing'
     assert Path(interpreter).parent.resolve() == Path(sys.executable).parent.resolve(), (

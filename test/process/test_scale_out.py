@@ -1,6 +1,8 @@
-"""Scale-out on real Dask processes: a scheduler and workers started with the ``dask`` CLI on
-127.0.0.1 (free ports, no nanny, one thread, no dashboard), the commands run through
-``--cluster`` and compared byte for byte with the local process pool; workers SIGKILLed while
+"""
+Scale-out on real Dask processes.
+
+A scheduler and workers started with the ``dask`` CLI on 127.0.0.1 (free ports, no nanny, one
+thread, no dashboard), the commands run through ``--cluster`` and compared byte for byte with the local process pool; workers SIGKILLed while
 their task runs; ``--cluster local:2``; a small regime map. No mocks.
 """
 import os
@@ -191,7 +193,7 @@ def test_four_cases_through_the_cluster_are_the_local_pools_bytes(cluster, tmp_p
 
 
 def test_a_case_that_raises_on_its_worker_is_named_and_the_others_complete(cluster, tmp_path,
-                                                                            capsys):
+                                                                           capsys):
     args = batch_sweep.build_parser().parse_args(
         TINY + ['--no-analysis', '--case', 'a:clutch_config=NC', '--case', 'bad:backlash=2e-4',
                 '--case', 'c:clutch_config=CB', '--out', str(tmp_path / 'r.csv')])
@@ -234,7 +236,7 @@ def test_a_worker_killed_mid_task_its_case_reruns_elsewhere_with_the_same_bytes(
 
 @pytest.mark.slow
 def test_every_worker_lost_exits_4_with_one_line_and_keeps_the_finished_case(fresh_cluster,
-                                                                            tmp_path):
+                                                                             tmp_path):
     c = fresh_cluster.start()
     out = tmp_path / 'b.csv'
     cases = ['--case', 'short:settle_steps=2000', '--case', 'long1:clutch_config=CB',

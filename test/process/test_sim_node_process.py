@@ -8,7 +8,7 @@ import yaml
 
 from helpers import installed_executable, spin_until
 
-from gear_rig_sim.common import interface as I
+from gear_rig_sim.common import interface as ifc
 
 TIMEOUT = 15.0
 
@@ -54,15 +54,15 @@ def test_fast_mode_batches_arrive_lossless_across_processes_and_signals_exit_cle
     proc, log = start(['-p', 'real_time_factor:=0.0', '-p', 'paused:=true'], ros_env, tmp_path)
     try:
         got = []
-        node.create_subscription(Float64MultiArray, I.DTE_BATCH, got.append,
+        node.create_subscription(Float64MultiArray, ifc.DTE_BATCH, got.append,
                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
         params = AsyncParameterClient(node, 'rig_proc')
         assert spin_until(ex, lambda: params.services_are_ready()
-                          and node.count_publishers(I.DTE_BATCH) > 0, TIMEOUT), log.read_text()
+                          and node.count_publishers(ifc.DTE_BATCH) > 0, TIMEOUT), log.read_text()
         fut = params.set_parameters([Parameter('paused', value=False)])
         assert spin_until(ex, fut.done, TIMEOUT) and fut.result().results[0].successful
         assert spin_until(ex, lambda: len(got) >= 1500, 30.0), f'{len(got)} batches'
-        seq = [int(m.data[I.H_SEQUENCE]) for m in got]
+        seq = [int(m.data[ifc.H_SEQUENCE]) for m in got]
         assert seq == list(range(seq[0], seq[0] + len(seq)))       # no gap, no duplicate
         assert seq[0] == 1
         assert np.all(np.isfinite(np.concatenate([np.asarray(m.data) for m in got])))
@@ -72,7 +72,7 @@ def test_fast_mode_batches_arrive_lossless_across_processes_and_signals_exit_cle
 
 
 def test_params_file_loads_and_bad_file_is_refused_naming_the_parameter(client, ros_env,
-                                                                          tmp_path):
+                                                                        tmp_path):
     from ament_index_python.packages import get_package_share_directory
     from rclpy.parameter_client import AsyncParameterClient
     node, ex = client

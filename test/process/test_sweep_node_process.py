@@ -90,9 +90,12 @@ def test_an_idle_node_kept_up_exits_0_on_sigint(procs, rclpy_context):
 
 
 def test_three_processes_sim_sweep_and_client(rclpy_context, procs, tmp_path):
-    """The installed executables, as `ros2 run` starts them, and this test as the third
-    process: the sweep (in namespace /rig, finding the sim by name) completes and its CSV is
-    the offline sweep's, byte for byte."""
+    """
+    The installed executables, as `ros2 run` starts them, and this test as the third process.
+
+    The sweep (in namespace /rig, finding the sim by name) completes and its CSV is the offline
+    sweep's, byte for byte.
+    """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -114,9 +117,9 @@ def test_three_processes_sim_sweep_and_client(rclpy_context, procs, tmp_path):
         # batches still in flight, and lets it play on afterwards
         procs.start('sim_node', {'clutch_config': 'CB'}, 'sim')
         sweep = procs.start('sweep_node', {'analysis': False,
-            **grid, 'sim_node': '/sim_node', 'excitation': 'driver',
-            'sim_parameters': ['excitation_amplitude=4e-05'], 'output_dir': str(tmp_path),
-            'output_name': 'ros', 'autostart': False}, 'sweep', remaps=['__ns:=/rig'])
+                                           **grid, 'sim_node': '/sim_node', 'excitation': 'driver',
+                                           'sim_parameters': ['excitation_amplitude=4e-05'], 'output_dir': str(tmp_path),
+                                           'output_name': 'ros', 'autostart': False}, 'sweep', remaps=['__ns:=/rig'])
         # start it through its service once this process hears its result topics
         from std_srvs.srv import Trigger
         start = client.create_client(Trigger, '/rig/sweep_node/start')

@@ -1,5 +1,8 @@
-"""The nodes' edges in process: live sets of unknown names and wrong types, a faulted rig, an NC
-rig's diagnostics, a step too coarse for the mesh, two sims of one name.
+"""
+The nodes' edges in process.
+
+Live sets of unknown names and wrong types, a faulted rig, an NC rig's diagnostics, a step too
+coarse for the mesh, two sims of one name.
 """
 
 
@@ -40,18 +43,18 @@ def test_a_set_of_an_unknown_name_is_refused_naming_it(rclpy_context):
 
 def test_playing_is_refused_while_faulted_and_the_state_is_kept(rclpy_context):
     from rclpy.parameter import Parameter
-    from gear_rig_sim.common import interface as I
+    from gear_rig_sim.common import interface as ifc
     h = RigHarness(rclpy_context, {'paused': True, 'fault_dte_limit': 1e-9})
     try:
         r = h.call('/sim_node/step')
-        assert not r.success and I.read_sim_reply(r.message)['status'] == I.REPLY_FAULT
+        assert not r.success and ifc.read_sim_reply(r.message)['status'] == ifc.REPLY_FAULT
         y = h.sim.rig.y.copy()
         r = h.sim.set_parameters([Parameter('paused', value=False)])[0]
         assert not r.successful and r.reason.startswith('paused: ') and '~/reset' in r.reason
         assert h.sim.get_parameter('paused').value is True
         assert (h.sim.rig.y == y).all() and h.sim.fault
         play = h.call('/sim_node/play')
-        assert not play.success and I.read_sim_reply(play.message)['status'] == I.REPLY_FAULT
+        assert not play.success and ifc.read_sim_reply(play.message)['status'] == ifc.REPLY_FAULT
     finally:
         h.close()
 

@@ -1,4 +1,5 @@
-"""A property of the sim's parameter table over every route in, checked by Hypothesis.
+"""
+A property of the sim's parameter table over every route in, checked by Hypothesis.
 
 For any value of any parameter, given by a live parameter set, a params file or ``-p``, the
 node either accepts it and keeps running with finite output, or refuses it with a reason that
@@ -52,8 +53,11 @@ def snapshot(sim):
 
 
 def run_one_tick(sim):
-    """One tick (shortened if the accepted tick is huge); a numerical fault is reported, not
-    published, and counts as the rig's own answer."""
+    """
+    One tick (shortened if the accepted tick is huge).
+
+    A numerical fault is reported, not published, and counts as the rig's own answer.
+    """
     if sim._values['steps_per_tick'] > MAX_TEST_STEPS:
         return
     sim._run_tick()

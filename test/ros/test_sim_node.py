@@ -6,7 +6,7 @@ import pytest
 from helpers import RigHarness
 from reference_model import dte_stats
 
-from gear_rig_sim.common import interface as I
+from gear_rig_sim.common import interface as ifc
 from gear_rig_sim.model import GearPair
 from gear_rig_sim.model import kernel as K
 from gear_rig_sim.model.metrics import from_accumulator, new_accumulator
@@ -17,7 +17,7 @@ TIMEOUT = 10.0
 
 
 def Probe(context, overrides):
-    """A sim node and a client on one executor, recording every sim topic."""
+    """Return a sim node and a client on one executor, recording every sim topic."""
     return RigHarness(context, overrides, timeout=TIMEOUT).watch_sim()
 
 
@@ -58,27 +58,27 @@ def test_every_table_parameter_is_declared_with_its_description_and_range(probe)
 def test_topics_types_names_and_exact_sim_time(probe):
     p = probe(clutch_config='CB', real_time_factor=1.0)
     batches = p.step(7)
-    assert [int(header(b)[I.H_SEQUENCE]) for b in batches] == list(range(1, 8))
+    assert [int(header(b)[ifc.H_SEQUENCE]) for b in batches] == list(range(1, 8))
     # sim time advances by exactly ticks x tick length (10 ms), in integer nanoseconds
-    clk = p.got[I.CLOCK][-1].clock
+    clk = p.got[ifc.CLOCK][-1].clock
     assert clk.sec * 10**9 + clk.nanosec == 7 * 10_000_000
-    js = p.got[I.JOINT_STATES]
+    js = p.got[ifc.JOINT_STATES]
     assert len(js) == 7                            # one per tick when paced
-    assert list(js[-1].name) == list(I.JOINT_NAMES)
+    assert list(js[-1].name) == list(ifc.JOINT_NAMES)
     assert js[-1].header.stamp.nanosec == 70_000_000
     assert len(js[-1].position) == len(js[-1].velocity) == len(js[-1].effort) == 4
-    mesh = p.got[I.MESH_STATE][-1]
-    assert list(mesh.name) == list(I.MESH_NAMES)
+    mesh = p.got[ifc.MESH_STATE][-1]
+    assert list(mesh.name) == list(ifc.MESH_NAMES)
     # DTE on mesh_state is the last sample of the last batch
     assert mesh.position[0] == samples(batches[-1])[-1]
-    cl = p.got[I.CLUTCH_STATES][-1]
+    cl = p.got[ifc.CLUTCH_STATES][-1]
     assert list(cl.name) == ['clutch_in', 'clutch_out']
     # statically wound by Ti/Kc (0.01 rad) and carrying about Ti = 150 N m
     assert cl.position[0] == pytest.approx(0.01, rel=0.2)
     assert cl.effort[0] == pytest.approx(150.0, rel=0.2)
-    assert list(p.got[I.CLUTCH_ENGAGED][-1].position) == [1.0, 1.0]
-    assert p.spin(lambda: len(p.got[I.DIAGNOSTICS]) > 0)
-    names = [s.name for s in p.got[I.DIAGNOSTICS][-1].status]
+    assert list(p.got[ifc.CLUTCH_ENGAGED][-1].position) == [1.0, 1.0]
+    assert p.spin(lambda: len(p.got[ifc.DIAGNOSTICS]) > 0)
+    names = [s.name for s in p.got[ifc.DIAGNOSTICS][-1].status]
     assert any(n.endswith('numerical health') for n in names)
 
 
@@ -86,10 +86,10 @@ def test_fast_mode_decimates_states_but_not_batches(probe):
     p = probe(real_time_factor=0.0, fast_mode_publish_decimation=10)
     batches = p.step(30)
     assert len(batches) == 30
-    assert len(p.got[I.JOINT_STATES]) == 3
+    assert len(p.got[ifc.JOINT_STATES]) == 3
     # every 10th tick (the start-up /clock went out before the probe matched)
-    assert [c.clock.nanosec for c in p.got[I.CLOCK][-3:]] == [100_000_000, 200_000_000,
-                                                              300_000_000]
+    assert [c.clock.nanosec for c in p.got[ifc.CLOCK][-3:]] == [100_000_000, 200_000_000,
+                                                                300_000_000]
 
 
 def test_batches_are_contiguous_and_equal_the_core(probe):
@@ -97,11 +97,11 @@ def test_batches_are_contiguous_and_equal_the_core(probe):
     p = probe(**values)
     batches = p.step(12)
     heads = [header(b) for b in batches]
-    firsts = [int(h[I.H_FIRST_STEP]) for h in heads]
+    firsts = [int(h[ifc.H_FIRST_STEP]) for h in heads]
     sizes = [b.layout.dim[0].size for b in batches]
     assert firsts == [1 + 1000 * i for i in range(12)] and set(sizes) == {1000}
     for h, b in zip(heads[1:], batches[:-1]):
-        assert h[I.H_DTE_BEFORE] == samples(b)[-1]
+        assert h[ifc.H_DTE_BEFORE] == samples(b)[-1]
     dte = np.concatenate([samples(b) for b in batches])
     # the same steps straight on the core
     g = GearPair.from_values(values)
@@ -112,9 +112,9 @@ def test_batches_are_contiguous_and_equal_the_core(probe):
     rig.run(12000, dte_out=ref, acc=acc)
     np.testing.assert_array_equal(dte, ref)
     core = from_accumulator(acc)
-    stream = dte_stats(dte, heads[0][I.H_DTE_BEFORE], heads[0][I.H_HALF_BACKLASH])
+    stream = dte_stats(dte, heads[0][ifc.H_DTE_BEFORE], heads[0][ifc.H_HALF_BACKLASH])
     assert stream['odte_m'] == pytest.approx(core.odte_m, rel=1e-12)
-    assert sum(h[I.H_CLUTCH_IN_DISENGAGED] for h in heads) == acc[K.A_IN_DISENGAGED]
+    assert sum(h[ifc.H_CLUTCH_IN_DISENGAGED] for h in heads) == acc[K.A_IN_DISENGAGED]
 
 
 def _spectrum(dte, dt):
@@ -131,13 +131,13 @@ def test_speed_set_through_parameter_client_changes_the_mesh_frequency(probe):
         assert r[0].successful, r[0].reason
         batches = p.step(30)
         h0 = header(batches[0])
-        assert h0[I.H_MESH_FREQUENCY] == fm and h0[I.H_REVISION] == p.sim._revision
+        assert h0[ifc.H_MESH_FREQUENCY] == fm and h0[ifc.H_REVISION] == p.sim._revision
         dte = np.concatenate([samples(b) for b in batches[10:]])
         f, spec = _spectrum(dte, 1e-5)
         # the stiffness variation excites lines at fm and its harmonics, none at the old speed
         dominant = f[np.argmax(spec * (f > 200))]
         assert dominant / fm == pytest.approx(round(dominant / fm), abs=0.01)
-        at = lambda x: spec[np.argmin(abs(f - x))]
+        def at(x): return spec[np.argmin(abs(f - x))]
         assert at(fm) > 20 * at(old)
         old = fm
 
@@ -197,7 +197,7 @@ def test_pause_step_play_and_reset(probe):
     np.testing.assert_allclose(p.sim.rig.y, g.static_equilibrium(), rtol=0, atol=0)
     assert p.sim.get_parameter('input_torque').value == 120.0     # reset keeps parameters
     b = p.step(1)[0]
-    assert header(b)[I.H_EPOCH] == 1 and header(b)[I.H_SEQUENCE] == t + 55
+    assert header(b)[ifc.H_EPOCH] == 1 and header(b)[ifc.H_SEQUENCE] == t + 55
 
 
 def test_clutch_config_change_reinitialises_at_a_tick_boundary(probe):
@@ -206,14 +206,14 @@ def test_clutch_config_change_reinitialises_at_a_tick_boundary(probe):
     assert p.set(clutch_config='CB')[0].successful
     assert p.sim.rig.y[2] == p.sim.rig.y[1]        # nothing happens between ticks
     b = p.step(1)[0]
-    assert header(b)[I.H_EPOCH] == 1
-    np.testing.assert_allclose(b.data[I.H_DTE_BEFORE], GearPair.from_values(
+    assert header(b)[ifc.H_EPOCH] == 1
+    np.testing.assert_allclose(b.data[ifc.H_DTE_BEFORE], GearPair.from_values(
         clutch_config='CB').static_dte(), rtol=1e-12)
-    assert list(p.got[I.CLUTCH_STATES][-1].name) == ['clutch_in', 'clutch_out']
+    assert list(p.got[ifc.CLUTCH_STATES][-1].name) == ['clutch_in', 'clutch_out']
 
 
 def _diag_level(p, suffix):
-    for s in p.got[I.DIAGNOSTICS][-1].status:
+    for s in p.got[ifc.DIAGNOSTICS][-1].status:
         if s.name.endswith(suffix):
             return s.level, s.message
     raise AssertionError(suffix)
@@ -228,14 +228,14 @@ def test_numerical_fault_is_reported_not_published_and_reset_recovers(probe, how
         p.sim.rig.y[3] = float('nan')
     else:
         assert p.set(fault_dte_limit=1e-9)[0].successful
-    n = len(p.got[I.DTE_BATCH])
+    n = len(p.got[ifc.DTE_BATCH])
     r = p.call('step')
     assert not r.success and 'fault' in r.message
     p.spin(lambda: False, 0.1)
-    assert len(p.got[I.DTE_BATCH]) == n            # nothing of the faulty tick went out
+    assert len(p.got[ifc.DTE_BATCH]) == n            # nothing of the faulty tick went out
     assert p.sim.fault
-    p.got[I.DIAGNOSTICS].clear()
-    assert p.spin(lambda: len(p.got[I.DIAGNOSTICS]) > 0)
+    p.got[ifc.DIAGNOSTICS].clear()
+    assert p.spin(lambda: len(p.got[ifc.DIAGNOSTICS]) > 0)
     level, msg = _diag_level(p, 'numerical health')
     assert level == DiagnosticStatus.ERROR and ('DTE' in msg or 'velocity' in msg)
     assert p.set(step_ticks=2)[0].successful       # parameters are still served
@@ -244,7 +244,7 @@ def test_numerical_fault_is_reported_not_published_and_reset_recovers(probe, how
     assert p.call('reset').success
     assert p.sim.fault is None
     assert len(p.step(2)) == 2
-    assert all(np.isfinite(samples(b)).all() for b in p.got[I.DTE_BATCH])
+    assert all(np.isfinite(samples(b)).all() for b in p.got[ifc.DTE_BATCH])
 
 
 def test_speed_ramp_moves_the_mesh_frequency_at_the_set_rate(probe):
@@ -252,7 +252,7 @@ def test_speed_ramp_moves_the_mesh_frequency_at_the_set_rate(probe):
     p.step(2)
     assert p.set(mesh_frequency=2500.0)[0].successful
     batches = p.step(8)
-    ends = [header(b)[I.H_MESH_FREQUENCY_END] for b in batches]
+    ends = [header(b)[ifc.H_MESH_FREQUENCY_END] for b in batches]
     np.testing.assert_allclose(ends, [2100, 2200, 2300, 2400, 2500, 2500, 2500, 2500],
                                rtol=0, atol=1e-6)
     # the mesh phase is integrated, so the DTE stays continuous through the ramp

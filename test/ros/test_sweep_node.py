@@ -7,7 +7,7 @@ import pytest
 
 from helpers import REPO, RigHarness
 
-from gear_rig_sim.common import interface as I
+from gear_rig_sim.common import interface as ifc
 from gear_rig_sim.model import GearPair
 from gear_rig_sim.sweep.summary import summarize
 from gear_rig_sim.sweep.grid import frequency_grid
@@ -32,14 +32,14 @@ def nc_reference():
 
 @pytest.fixture(scope='module')
 def nc_analysed():
-    """The offline sweep with the response analysis, and its side-file arrays."""
+    """Return the offline sweep with the response analysis, and its side-file arrays."""
     side = []
     rows = run_sweep(spec(analysis=AnalysisSettings(poincare_periods=32)), side=side)
     return rows, side
 
 
 def sweep_params(tmp_path, **kw):
-    """The node's parameters for the NC grid; the analysis is off unless a test turns it on."""
+    """Return the node's parameters for the NC grid; the analysis is off unless a test turns it on."""
     from rclpy.parameter import Parameter
     p = {**NC, 'output_dir': str(tmp_path), 'exit_when_done': False, 'analysis': False, **kw}
     return [Parameter(k, value=v) for k, v in p.items()]
@@ -61,7 +61,7 @@ def rig(rclpy_context):
 def run_in_process(h, tmp_path, **params):
     from gear_rig_sim.nodes.sweep_node import SweepNode
     node = h.add(SweepNode(context=h.context, parameter_overrides=sweep_params(tmp_path,
-                                                                                **params)))
+                                                                               **params)))
     assert h.spin(lambda: node.state not in ('idle', 'running'), TIMEOUT), 'sweep never ended'
     return node
 
@@ -84,18 +84,22 @@ def test_cdr_parser_reads_what_rclpy_serializes():
             np.testing.assert_array_equal(data, np.asarray(msg.data))
     msg = Float64MultiArray()
     msg.layout.dim = [MultiArrayDimension(label='dte_m', size=3, stride=3)]
-    msg.layout.data_offset = I.DTE_HEADER_SIZE
-    msg.data = list(range(I.DTE_HEADER_SIZE + 3))
+    msg.layout.data_offset = ifc.DTE_HEADER_SIZE
+    msg.data = list(range(ifc.DTE_HEADER_SIZE + 3))
     h, s = split_dte_batch(serialize_message(msg))
-    n = I.DTE_HEADER_SIZE
+    n = ifc.DTE_HEADER_SIZE
     assert list(h) == list(range(n)) and list(s) == [n, n + 1, n + 2]
     with pytest.raises(ValueError):
         float64_multiarray_values(serialize_message(msg)[:40])
 
 
 def test_the_analysis_through_ros_equals_batch_sweeps(rig, tmp_path, nc_analysed):
-    """With analysis on, the node's CSV (every classic and analysis column), its side file and
-    the class on sweep/point are batch_sweep's, from the state the sim reports per window."""
+    """
+    With analysis on, the node's CSV (every classic and analysis column).
+
+    Its side file and the class on sweep/point are batch_sweep's, from the state the sim reports
+    per window.
+    """
     from std_msgs.msg import Float64MultiArray
     from gear_rig_sim.response.sidefile import read_side_file, write_side_file
     rows, side = nc_analysed
@@ -113,9 +117,9 @@ def test_the_analysis_through_ros_equals_batch_sweeps(rig, tmp_path, nc_analysed
         assert np.array_equal(got[key], ref[key], equal_nan=got[key].dtype.kind == 'f'), key
     assert h.spin(lambda: len(points) == len(rows))
     for arr, row in zip(points, rows):
-        assert arr.data[I.P_AMP_MESH_ORDER_1] == row['amp_mesh_order_1_m']
-        assert arr.data[I.P_POINCARE_PERIOD] == row['poincare_period']
-        assert arr.data[I.P_RESPONSE_CLASS] == I.response_class_code(row['response_class'])
+        assert arr.data[ifc.P_AMP_MESH_ORDER_1] == row['amp_mesh_order_1_m']
+        assert arr.data[ifc.P_POINCARE_PERIOD] == row['poincare_period']
+        assert arr.data[ifc.P_RESPONSE_CLASS] == ifc.response_class_code(row['response_class'])
 
 
 def test_sweep_equals_run_sweep_and_topics_csv_and_summary_agree(rig, tmp_path, nc_reference):
@@ -124,7 +128,7 @@ def test_sweep_equals_run_sweep_and_topics_csv_and_summary_agree(rig, tmp_path, 
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray, String
 
-    S = I
+    S = ifc
     h = rig()
     odte = h.record('/sweep/odte', JointState)
     points = h.record('/sweep/point', Float64MultiArray)
@@ -177,9 +181,12 @@ def test_sweep_equals_run_sweep_and_topics_csv_and_summary_agree(rig, tmp_path, 
 
 
 def test_windows_that_do_not_divide_and_clutch_counters_stay_exact(rig, tmp_path):
-    """settle 7000 = 2 x 3000 + 1000: three ~/step calls a point, still bit for bit. CB with a
-    strong driver excitation and a small torque (values at which the clutches do slip) checks
-    the clutch and theta columns; set through the sweep's own parameters and sim_parameters."""
+    """
+    Settle 7000 = 2 x 3000 + 1000: three ~/step calls a point, still bit for bit.
+
+    CB with a strong driver excitation and a small torque (values at which the clutches do slip)
+    checks the clutch and theta columns; set through the sweep's own parameters and sim_parameters.
+    """
     values = {'clutch_config': 'CB', 'excitation': 'driver', 'excitation_amplitude': 1e-3,
               'input_torque': 20.0}
     grid = dict(f_start=2000.0, f_stop=2700.0, ratio=1.1, settle_steps=7000, average_steps=3000)
@@ -296,10 +303,13 @@ def test_the_running_parameter_starts_and_stops_a_sweep(rig, tmp_path, nc_refere
 
 
 def test_live_mode_on_a_playing_sim_agrees_with_the_offline_sweep(rig, tmp_path, nc_reference):
-    """Live: the sim plays (here at 5x real time) and each point is measured from the first tick
-    at its speed. The ticks the sim runs at the old speed while the change travels make the
-    difference; the issue's bar is ODTE within 1 % at >= 95 % of points and the jumps within
-    one grid step."""
+    """
+    Live.
+
+    The sim plays (here at 5x real time) and each point is measured from the first tick at its
+    speed. The ticks the sim runs at the old speed while the change travels make the difference;
+    the issue's bar is ODTE within 1 % at >= 95 % of points and the jumps within one grid step.
+    """
     h = rig(sim={'paused': False, 'real_time_factor': 5.0})
     node = run_in_process(h, tmp_path, mode='live')
     assert node.outcome == 'done', node.error

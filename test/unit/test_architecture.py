@@ -1,4 +1,5 @@
-"""The layering of docs/architecture.md, enforced on the source.
+"""
+The layering of docs/architecture.md, enforced on the source.
 
 Every module of the package belongs to the layer of its folder. A layer may import only the
 layers listed for it here (and the standard library and third-party packages), and no module

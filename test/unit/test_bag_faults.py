@@ -1,5 +1,8 @@
-"""The bag layer on its own (no rclpy): storage faults in the writer, finishing a file in place,
-and the log-time origin of the timeline."""
+"""
+The bag layer on its own (no rclpy).
+
+Storage faults in the writer, finishing a file in place, and the log-time origin of the timeline.
+"""
 import errno
 import os
 
@@ -27,9 +30,12 @@ def read_all(bag_dir):
 
 
 class FailingWrites:
-    """os.write as a small disk: the bag's .mcap files may hold ``capacity`` bytes in all (a
-    truncated file gives its space back); a write beyond it is cut short, the next one raises
-    ``code``."""
+    """
+    Make os.write behave as a small disk.
+
+    The bag's .mcap files may hold ``capacity`` bytes in all (a truncated file gives its space
+    back); a write beyond it is cut short, the next one raises ``code``.
+    """
 
     def __init__(self, monkeypatch, capacity, code=errno.ENOSPC):
         self.capacity = capacity

@@ -28,6 +28,7 @@ NC_SWEEP = ['--f-start', '2000', '--f-stop', '3200', '--ratio', '1.02',
             '--settle-steps', '20000', '--average-steps', '5000']
 LINEAR_NC_HZ = 2700.0       # the paper's "around 2700 Hz"; test_model_physics checks it to 2 %
 
+
 def header(path):
     with open(path) as fh:
         return fh.readline().strip().split(',')

@@ -17,8 +17,11 @@ DOCS = REPO / 'docs'
 
 
 def test_the_sweep_docs_example_line_is_what_the_cb_driver_sweep_logs():
-    """docs/sweep.md quotes point 12 of the config/sweep_cb_driver.yaml sweep; sweep_node's
-    results are batch_sweep's bit for bit, so the first 13 up points give it."""
+    """
+    Docs/sweep.md quotes point 12 of the config/sweep_cb_driver.yaml sweep.
+
+    Sweep_node's results are batch_sweep's bit for bit, so the first 13 up points give it.
+    """
     line = re.search(r'point (\d+)/(\d+) +up +([\d.]+) Hz +ODTE ([\d.e+-]+) m +\(([\d.]+) %\)',
                      (DOCS / 'sweep.md').read_text())
     index, total, hz, odte, pct = line.groups()
@@ -33,8 +36,12 @@ def test_the_sweep_docs_example_line_is_what_the_cb_driver_sweep_logs():
 
 @pytest.mark.slow
 def test_the_model_docs_theta1_drift_in_the_nc_driver_sweep():
-    """docs/model.md: in a full NC sweep with driver excitation theta1 (the window mean,
-    gear1_displacement_rad) reaches the quoted angle."""
+    """
+    Docs/model.md.
+
+    In a full NC sweep with driver excitation theta1 (the window mean, gear1_displacement_rad)
+    reaches the quoted angle.
+    """
     quoted = re.search(r'driver\s+excitation θ1 reaches −([\d.]+) rad',
                        (DOCS / 'model.md').read_text()).group(1)
     rows = run_sweep(SweepSpec(values={'clutch_config': 'NC', 'excitation': 'driver'}))
@@ -43,8 +50,11 @@ def test_the_model_docs_theta1_drift_in_the_nc_driver_sweep():
 
 
 def windup_margin():
-    """Ti/Kc over the largest excursion of the input clutch's wind-up below Ti/Kc, over every
-    step of every measured window of the paper's CB sweep with driver excitation."""
+    """
+    Ti/Kc over the largest excursion of the input clutch's wind-up below Ti/Kc.
+
+    Over every step of every measured window of the paper's CB sweep with driver excitation.
+    """
     model = GearPair.from_values({'clutch_config': 'CB', 'excitation': 'driver'})
     static = model.values['input_torque'] / model.values['clutch_stiffness']
     plan = sweep_plan(PAPER.f_start, PAPER.f_stop, PAPER.ratio, 'updown')

@@ -1,4 +1,5 @@
-"""The golden sweeps: batch_sweep's CSV bytes for a fixed small grid in every clutch configuration.
+"""
+The golden sweeps: batch_sweep's CSV bytes for a fixed small grid in every clutch configuration.
 
 The files in ``test/golden/`` were written by ``batch_sweep`` before the package was reorganised
 into layers; these tests keep every later change honest about the numbers and their bytes. The

@@ -1,5 +1,8 @@
-"""The launch file names real executables, presets and parameters (launch_ros is not installable
-here, so it is checked statically)."""
+"""
+The launch file names real executables.
+
+Presets and parameters (launch_ros is not installable here, so it is checked statically).
+"""
 import ast
 import re
 

@@ -21,8 +21,11 @@ def test_config_yaml_loads_as_ros_parameters_with_every_default():
 
 
 def test_a_description_and_its_reinit_note_are_not_run_together():
-    """The note a re-initialising parameter gets is joined with punctuation, not run on as a
-    second sentence ("... CB both Re-initialises ...")."""
+    """
+    The note a re-initialising parameter gets is joined with punctuation.
+
+    Not run on as a second sentence ("... CB both Re-initialises ...").
+    """
     for p in PARAMETERS:
         [row] = [r for r in param_docs.render_table().splitlines() if r.startswith(f'| `{p.name}`')]
         cell = row.rstrip(' |').rsplit(' | ', 1)[1]

@@ -16,7 +16,7 @@ from gear_rig_sim.response.point import (ANALYSIS_COLUMNS, SIDE_KEYS, AnalysisSe
                                          analyse_point)
 from gear_rig_sim.response.poincare import (classify_section, forcing_period, poincare_section,
                                             steps_per_period)
-from gear_rig_sim.response.spectra import mesh_order_amplitudes, order_spectrum
+from gear_rig_sim.response.spectra import order_spectrum
 
 DT = 1e-5
 N_WINDOW = 10_000
@@ -28,7 +28,7 @@ LINEAR = (dict(mesh_stiffness_harmonics=0, excitation='driver', excitation_order
 
 
 def settled(values, fm, settle=100_000):
-    """A point as the sweep leaves it: model, rig after settle + window, and the window."""
+    """Return a point as the sweep leaves it: model, rig after settle + window, and the window."""
     model = GearPair.from_values(values)
     rig = Rig(model, fm)
     rig.run(settle)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 
-from gear_rig_sim.common import interface as I
+from gear_rig_sim.common import interface as ifc
 from gear_rig_sim.model import GearPair
 from gear_rig_sim.model import kernel as K
 from gear_rig_sim.sweep.summary import summarize
@@ -61,7 +61,7 @@ def test_tick_plan_makes_the_average_window_one_tick():
 
 
 def test_point_layout_constants_follow_the_csv_columns():
-    S = I
+    S = ifc
     assert S.POINT_FIELDS == tuple(c for c in CSV_COLUMNS if c != 'status')
     assert S.POINT_SIZE == len(S.POINT_FIELDS) + len(S.POINT_ANALYSIS_FIELDS)
     from gear_rig_sim.response.point import ANALYSIS_COLUMNS
@@ -104,9 +104,13 @@ def test_points_parameter_gives_a_log_grid(tmp_path):
 
 
 def test_nc_resonance_jumps_up_on_the_up_sweep_only(nc_reference):
-    """What the model gives across the NC resonance (checked in the in-process sweep above,
-    which equals this reference bit for bit): the up branch jumps up between 2208 and 2252 Hz,
-    the down branch stays on the upper branch to 2000 Hz, so the curve is multi-valued there."""
+    """
+    Check what the model gives across the NC resonance.
+
+    The in-process sweep equals this reference bit for bit: the up branch jumps up between 2208
+    and 2252 Hz, the down branch stays on the upper branch to 2000 Hz, so the curve is
+    multi-valued there.
+    """
     s = summarize(nc_reference)
     up, down = s['jumps']['up'], s['jumps']['down']
     assert len(up) == 1 and up[0]['kind'] == 'up'
