@@ -30,6 +30,7 @@ from ..model.gear_pair import GearPair
 from ..model.params import BY_NAME, ParameterError
 from . import floquet as FQ
 from .flow import FlowMap, OrbitFault, check_continuation_parameter
+from .segments import SPARSE_ABOVE, Segments, auto_segments, factor, propagate, solve
 from .shooting import NoConvergence, Orbit, find_orbit, make_orbit, settle
 
 #: Arclength unit of a reduced coordinate, in FD steps: 1e5 x 1e-10 m = 10 µm of DTE, about
@@ -58,6 +59,7 @@ class ContinuationSettings:
     section_phase: float = 0.0
     branch_switching: bool = True
     max_branches: int = 3
+    shooting_segments: int | None = None       # pieces per forcing period; None: auto
 
     def check(self) -> None:
         check_continuation_parameter(self.parameter)
@@ -83,6 +85,9 @@ class ContinuationSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ParameterError(name, f'{v!r} must be a number > 0')
+        v = self.shooting_segments
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
+            raise ParameterError('shooting_segments', f'{v!r} must be a whole number >= 1')
         if not self.ds_min <= self.ds_initial <= self.ds_max:
             raise ParameterError('ds_initial', 'must lie in [ds_min, ds_max]')
 
@@ -109,22 +114,39 @@ def parameter_column(parameter: str) -> str:
     return 'mesh_frequency_hz' if parameter == 'mesh_frequency' else parameter
 
 
+def segments_per_period(settings: ContinuationSettings, mesh_cycles: int) -> int:
+    """Multiple-shooting pieces per forcing period: the setting, or 1 without excitation and
+    one per mesh period with it (``segments.auto_segments``)."""
+    if settings.shooting_segments is not None:
+        return settings.shooting_segments
+    return 1 if mesh_cycles == 1 else mesh_cycles
+
+
 def steps_per_period(values: Mapping[str, Any], settings: ContinuationSettings,
                      mesh_cycles: int) -> int:
     """Steps per forcing period, fixed for the branch: the setting, or finer if that would
-    be coarser than the model's dt at the lowest mesh frequency of the range."""
+    be coarser than the model's dt at the lowest mesh frequency of the range; a whole number
+    of steps per shooting piece."""
     n = settings.steps_per_mesh_period * mesh_cycles
     f_low = settings.start if settings.parameter == 'mesh_frequency' else values['mesh_frequency']
-    return max(n, math.ceil(mesh_cycles / f_low / values['dt'] - 1e-9))
+    n = max(n, math.ceil(mesh_cycles / f_low / values['dt'] - 1e-9))
+    m = segments_per_period(settings, mesh_cycles)
+    return -(-n // m) * m
 
 
 @dataclass
 class _Point:
-    """An accepted point: w = (z / (STATE_UNIT h), μ), its tangent and its orbit."""
+    """An accepted point: w = (Z / unit, μ), its tangent and its orbit.
+
+    Z are the states on the m shooting sections (m = 1: the orbit's state z on the section);
+    ``jacobians`` the pieces' M_k, to carry a vector at section 0 round the orbit."""
     w: np.ndarray
     t: np.ndarray
     orbit: Orbit
     tests: dict
+    zs: np.ndarray | None = None
+    jacobians: list | None = None
+    jac: np.ndarray | None = None          # d residual / dw here: the next step's chord
 
 
 class _Tracer:
@@ -133,7 +155,13 @@ class _Tracer:
     def __init__(self, flow: FlowMap, settings: ContinuationSettings):
         self.flow = flow
         self.s = settings
-        self.unit = flow.chart.fd_scale * STATE_UNIT
+        m = auto_segments(flow) if settings.shooting_segments is None else \
+            settings.shooting_segments * flow.period_multiple
+        self.seg = Segments(flow, m)
+        # the arclength weighs the orbit's states at the m sections by 1/√m (an RMS over the
+        # orbit), so that ds means the same whatever m
+        self.d_unit = flow.chart.fd_scale * STATE_UNIT * math.sqrt(m)
+        self.unit = np.tile(self.d_unit, m)
         a, b = settings.start, settings.stop
         self._g = (math.log if settings.use_log else float)
         self._g0, self._g1 = self._g(a), self._g(b)
@@ -152,30 +180,76 @@ class _Tracer:
 
     # --- one linearisation at w ---
     def _evaluate(self, w: np.ndarray):
-        z = w[:-1] * self.unit
+        """(Z, λ, linearisation, residual in FD steps, Jacobian d residual / dw) at w."""
+        zs = (w[:-1] * self.unit).reshape(self.seg.m, self.seg.d)
         mu = w[-1]
         lam = self.lam(mu)
-        lin = FQ.monodromy(self.flow, z, lam, record=True,
-                           mu_step=(self.lam(mu - self.d_mu), self.lam(mu + self.d_mu)))
-        h = self.flow.chart.fd_scale
-        d = len(z)
-        g = (lin.base.z - z) / h
-        jz = (lin.monodromy - np.eye(d)) * self.unit[None, :] / h[:, None]
-        jmu = lin.d_lambda / (2 * self.d_mu) / h
-        return z, lam, lin, g, np.column_stack([jz, jmu])
+        lin = self.seg.linearise(zs, lam, record=True,
+                                 mu_step=(self.lam(mu - self.d_mu), self.lam(mu + self.d_mu)))
+        g = self.seg.residual(zs, lin)
+        return zs, lam, lin, g, self.seg.jacobian(lin, self.d_unit, self.d_mu)
+
+    def w_of(self, zs: np.ndarray, mu: float) -> np.ndarray:
+        return np.r_[np.asarray(zs).ravel() / self.unit, mu]
 
     def tangent(self, jac: np.ndarray, t_prev: np.ndarray | None) -> np.ndarray:
+        if t_prev is None and len(jac) > SPARSE_ABOVE:
+            # the first point, a regular one: the tangent with t_μ = 1, normalised
+            t_prev = np.zeros(jac.shape[1])
+            t_prev[-1] = 1.0
         if t_prev is None:
             t = np.linalg.svd(jac)[2][-1]
             return t if t[-1] >= 0 else -t      # towards stop
-        t = np.linalg.solve(np.vstack([jac, t_prev]), np.r_[np.zeros(len(jac)), 1.0])
+        t = solve(np.vstack([jac, t_prev]), np.r_[np.zeros(len(jac)), 1.0])
         return t / np.linalg.norm(t)
 
-    def point(self, z: np.ndarray, lam: float, lin, jac, t_prev, iterations: int) -> _Point:
-        orbit = make_orbit(self.flow, z, lam, lin, iterations)
-        w = np.r_[z / self.unit, self.mu(lam)]
+    def point(self, zs: np.ndarray, lam: float, lin, jac, t_prev, iterations: int,
+              residual: np.ndarray | None = None) -> _Point:
+        zs = np.asarray(zs).reshape(self.seg.m, self.seg.d)
+        orbit = make_orbit(self.flow, zs[0], lam, lin, iterations)
+        if residual is not None:
+            orbit.residual = float(np.max(np.abs(residual)))
+        w = self.w_of(zs, self.mu(lam))
         t = self.tangent(jac, t_prev)
-        return _Point(w, t, orbit, self.tests(orbit, t))
+        return _Point(w, t, orbit, self.tests(orbit, t), zs, lin.jacobians
+                      if hasattr(lin, 'jacobians') else None, jac if self.seg.m > 1 else None)
+
+    def _residual(self, w: np.ndarray) -> np.ndarray:
+        """The residual alone (m flows, no differences): a chord iteration's cost."""
+        zs = (w[:-1] * self.unit).reshape(self.seg.m, self.seg.d)
+        lam = self.lam(w[-1])
+        ends = np.array([self.seg.piece(zs[k], lam, k).z for k in range(self.seg.m)])
+        return ((ends - np.roll(zs, -1, axis=0)) / self.flow.chart.fd_scale).ravel()
+
+    def _lost(self, w: np.ndarray, w_from: np.ndarray, ds: float) -> bool:
+        """An iterate far outside the range (or the step) has lost the branch."""
+        return not np.all(np.isfinite(w)) or not -0.25 < w[-1] < 1.25 or \
+            abs(w[-1] - w_from[-1]) > 10 * max(ds, self.s.max_parameter_step)
+
+    def _chord(self, w: np.ndarray, w_from: np.ndarray, t_from: np.ndarray, ds: float,
+               jac: np.ndarray):
+        """Chord iterations with the Jacobian of the point stepped from (multiple shooting).
+
+        Returns (w, iterations, converged). Stops unconverged as soon as the residual fails to
+        halve (near a fold the Jacobian changes fast): full Newton then takes over from w."""
+        try:
+            lu = factor(np.vstack([jac, t_from]))
+        except np.linalg.LinAlgError:
+            return w, 0, False
+        prev = math.inf
+        for it in range(self.s.newton_max_iter):
+            g = self._residual(w)
+            res = float(np.max(np.abs(g)))
+            if res < self.s.newton_tol:
+                return w, it, True
+            if not res < 0.5 * prev:
+                return w, it, False
+            prev = res
+            w_new = w + lu(-np.r_[g, t_from @ (w - w_from) - ds])
+            if self._lost(w_new, w_from, ds):
+                return w, it, False
+            w = w_new
+        return w, self.s.newton_max_iter, False
 
     def tests(self, orbit: Orbit, t: np.ndarray) -> dict:
         st, mu, b = orbit.stats, orbit.multipliers, self.b
@@ -186,11 +260,27 @@ class _Tracer:
                 'graze_min_-b': st.dte_min_m + b, 'graze_max_-b': st.dte_max_m + b}
 
     def correct(self, w_from: np.ndarray, t_from: np.ndarray, ds: float,
-                w_guess: np.ndarray | None = None, t_prev: np.ndarray | None = None) -> _Point:
-        """Newton on [P(z) - z, t·(w - w_from) - ds] from the predictor. NoConvergence if not."""
+                w_guess: np.ndarray | None = None, t_prev: np.ndarray | None = None,
+                jac_from: np.ndarray | None = None) -> _Point:
+        """Newton on [P(z) - z, t·(w - w_from) - ds] from the predictor. NoConvergence if not.
+
+        With ``jac_from`` (multiple shooting: the Jacobian at w_from) chord iterations come
+        first, at 1/(2d + 3) of a Newton iteration's flows each."""
         w = w_from + ds * t_from if w_guess is None else w_guess.copy()
         res = math.inf
-        for it in range(self.s.newton_max_iter + 1):
+        first = 0
+        if jac_from is not None:
+            try:
+                w, first, done = self._chord(w, w_from, t_from, ds, jac_from)
+            except ParameterError as exc:
+                raise NoConvergence(f'corrector left the range of {exc.name}: {exc.reason}')
+            except OrbitFault as exc:
+                raise NoConvergence(f'kernel fault in a corrector iterate: {exc}')
+            if done:                            # one full linearisation at the solution
+                z, lam, lin, g, jac = self._evaluate(w)
+                return self.point(z, lam, lin, jac, t_from if t_prev is None else t_prev,
+                                  first, g)
+        for it in range(first, self.s.newton_max_iter + 1):
             try:
                 z, lam, lin, g, jac = self._evaluate(w)
             except ParameterError as exc:      # the iterate left the parameter's range
@@ -199,27 +289,59 @@ class _Tracer:
                 raise NoConvergence(f'kernel fault in a corrector iterate: {exc}')
             res = float(np.max(np.abs(g)))
             if res < self.s.newton_tol:
-                return self.point(z, lam, lin, jac, t_from if t_prev is None else t_prev, it)
+                return self.point(z, lam, lin, jac, t_from if t_prev is None else t_prev, it, g)
             if it == self.s.newton_max_iter:
                 break
             f = np.r_[g, t_from @ (w - w_from) - ds]
             try:
-                dw = np.linalg.solve(np.vstack([jac, t_from]), -f)
+                dw = solve(np.vstack([jac, t_from]), -f)
             except np.linalg.LinAlgError:
                 break
             w = w + dw
-            # an iterate far outside the range (or the step) has lost the branch
-            if not np.all(np.isfinite(w)) or not -0.25 < w[-1] < 1.25 or \
-                    abs(w[-1] - w_from[-1]) > 10 * max(ds, self.s.max_parameter_step):
+            if self._lost(w, w_from, ds):
                 break
         raise NoConvergence(f'corrector did not converge near {self.flow.parameter} = '
                             f'{self.lam(w[-1]):.9g} (residual {res:.3g} FD steps)')
 
     def first_point(self, z0: np.ndarray) -> _Point:
         lam = self.lam(0.0)
+        if self.seg.m > 1:
+            return self.newton_fixed(self.seg.chain(z0, lam), 0.0, 4 * self.s.newton_max_iter,
+                                     None)
         orbit = find_orbit(self.flow, z0, lam, self.s.newton_tol, 4 * self.s.newton_max_iter)
         z, _, lin, _, jac = self._evaluate(np.r_[orbit.z / self.unit, 0.0])
         return self.point(z, lam, lin, jac, None, orbit.iterations)
+
+    def newton_fixed(self, zs: np.ndarray, mu: float, max_iter: int,
+                     t_prev: np.ndarray | None) -> _Point:
+        """Multiple-shooting Newton at fixed μ from the section states zs (m, d).
+
+        The step is halved while the residual grows, as in ``shooting.find_orbit``."""
+        w = self.w_of(zs, mu)
+        res = math.inf
+        for it in range(max_iter + 1):
+            zs, lam, lin, g, jac = self._evaluate(w)
+            res = float(np.max(np.abs(g)))
+            if res < self.s.newton_tol:
+                return self.point(zs, lam, lin, jac, t_prev, it, g)
+            if it == max_iter:
+                break
+            try:
+                step = solve(jac[:, :-1], -g)
+            except np.linalg.LinAlgError:
+                break
+            for _ in range(6):
+                trial = w.copy()
+                trial[:-1] += step
+                zt = (trial[:-1] * self.unit).reshape(self.seg.m, self.seg.d)
+                ends = np.array([self.seg.piece(zt[k], lam, k).z for k in range(self.seg.m)])
+                g_new = (ends - np.roll(zt, -1, axis=0)) / self.flow.chart.fd_scale
+                if np.max(np.abs(g_new)) < res:
+                    break
+                step *= 0.5
+            w = trial
+        raise NoConvergence(f'multiple-shooting Newton did not converge at {self.flow.parameter}'
+                            f' = {self.lam(mu)!r} (residual {res:.3g} FD steps)')
 
     def trace(self, first: _Point, max_points: int, on_special: Callable, ds0: float
               ) -> tuple[list[_Point], str]:
@@ -231,7 +353,7 @@ class _Tracer:
             cur = pts[-1]
             step = min(ds, s.max_parameter_step / max(abs(cur.t[-1]), 1e-12))
             try:
-                new = self.correct(cur.w, cur.t, step)
+                new = self.correct(cur.w, cur.t, step, jac_from=cur.jac)
             except NoConvergence as exc:
                 ds = 0.5 * step
                 if ds < s.ds_min:
@@ -251,8 +373,13 @@ class _Tracer:
                 return pts, (f'parameter_bound: reached {which} = '
                              f'{s.stop if edge == 1.0 else s.start!r}')
             on_special(cur, new, step)
+            cur.jac = None                      # only the newest point's chord is kept
             pts.append(new)
             it = new.orbit.iterations
+            if self.seg.m > 1:
+                # chord iterations converge linearly at a fraction of the cost: two count
+                # as one Newton iteration for the step control
+                it = math.ceil(it / 2)
             ds = min(s.ds_max, step * (1.6 if it <= 2 else 1.2 if it <= 3 else 0.7 if it >= 5
                                        else 1.0))
         return pts, f'max_points: {max_points} points'
@@ -262,6 +389,12 @@ class _Tracer:
         a = (edge - cur.w[-1]) / (new.w[-1] - cur.w[-1])
         wz = cur.w + a * (new.w - cur.w)
         lam = self.lam(edge)
+        if self.seg.m > 1:
+            try:
+                return self.newton_fixed(wz[:-1] * self.unit, edge, self.s.newton_max_iter,
+                                         cur.t)
+            except NoConvergence:
+                return None
         try:
             orbit = find_orbit(self.flow, wz[:-1] * self.unit, lam, self.s.newton_tol,
                                self.s.newton_max_iter)
@@ -296,7 +429,7 @@ class _Tracer:
             s_try = hi - fhi * (hi - lo) / (fhi - flo) if fhi != flo else 0.5 * (lo + hi)
             if not (lo + 0.01 * (hi - lo) < s_try < hi - 0.01 * (hi - lo)):
                 s_try = 0.5 * (lo + hi)
-            p = self.correct(a.w, a.t, s_try, t_prev=a.t)
+            p = self.correct(a.w, a.t, s_try, t_prev=a.t, jac_from=a.jac)
             f = p.tests[key]
             if f == 0.0:
                 return p
@@ -318,6 +451,10 @@ class _Tracer:
 #: test function -> (kind, edge, extreme) for the grazing tests
 _GRAZING = {'graze_min_+b': ('+b', 'min'), 'graze_max_+b': ('+b', 'max'),
             'graze_min_-b': ('-b', 'min'), 'graze_max_-b': ('-b', 'max')}
+
+#: two turning points in a row within this fraction of the parameter are one zigzag of the
+#: fixed-step map's roughness, not two folds (``_Run._zigzag``)
+ZIGZAG = 1e-3
 
 #: a grazing is "shortly before" a fold that follows it on the branch within this fraction
 #: of the parameter value
@@ -344,6 +481,7 @@ class _Run:
         self.special: list[dict] = []
         self.branches: list[dict] = []
         self.fault: str | None = None
+        self.zigzags: dict[int, int] = {}
 
     # records
     def _row(self, p: _Point, tracer: _Tracer, branch: int, index: int) -> dict:
@@ -412,6 +550,8 @@ class _Run:
                     prev[self.column] - rec[self.column]) <= 10 * self.s.locate_tol * abs(
                     rec[self.column]):
                 continue
+            if rec['kind'] in ('fold', 'turning_point') and self._zigzag(rec, branch):
+                continue
             keep.append(rec)
         found = keep
         # order within the interval by the position along the branch
@@ -419,6 +559,19 @@ class _Run:
             rec['_position'] = index + float(np.clip(
                 (rec['_point'].w - a.w) @ a.t / ds, 0.0, 1.0))
         self.special.extend(sorted(found, key=lambda r: r['_position']))
+
+    def _zigzag(self, rec: dict, branch: int) -> bool:
+        """Two turning points in a row closer than ZIGZAG of the parameter: the branch goes
+        on as before them, so they are the fixed-step map's roughness near a fold (see
+        docs/orbits.md), not two folds. Drop both (the earlier one from the list) and count."""
+        prev = next((r for r in reversed(self.special) if r['branch'] == branch
+                     and r['kind'] in ('fold', 'turning_point')), None)
+        if prev is None or abs(prev[self.column] - rec[self.column]) > ZIGZAG * abs(
+                rec[self.column]):
+            return False
+        self.special.remove(prev)
+        self.zigzags[branch] = self.zigzags.get(branch, 0) + 1
+        return True
 
     def branch(self, tracer: _Tracer, first: _Point, branch: int, budget: int,
                source: str) -> str:
@@ -437,7 +590,8 @@ class _Run:
             self.rows.append(self._row(p, tracer, branch, i))
         self.branches.append({'branch': branch, 'period_multiple': tracer.flow.period_multiple,
                               'points': len(self.rows) - base, 'stop_reason': reason,
-                              'source': source})
+                              'source': source, 'shooting_segments': tracer.seg.m,
+                              'fold_zigzags_dropped': self.zigzags.get(branch, 0)})
         return reason
 
     def switch_at(self, pd: dict, branch: int, budget: int) -> str | None:
@@ -452,11 +606,22 @@ class _Run:
         mu, v = FQ.eigenvector(src_pt.orbit.monodromy, -1.0)
         if abs(mu.imag) > 1e-9:
             return None
-        vw = np.r_[v / tracer.unit, 0.0]        # v in z units, so divide by the w unit
+        if tracer.seg.m == 1:
+            w_src = src_pt.w
+            vw = np.r_[v / tracer.unit, 0.0]        # v in z units, so divide by the w unit
+        else:
+            # the doubled orbit's pieces: the source's twice round, v carried round once and
+            # come back as -v (μ = -1) for the second round
+            zs, jacs = src_pt.zs, src_pt.jacobians
+            vs = propagate(v, jacs)
+            if tracer.seg.m != 2 * len(zs):
+                return None
+            w_src = tracer.w_of(np.vstack([zs, zs]), src_pt.w[-1])
+            vw = tracer.w_of(np.vstack([vs, -vs]), 0.0)
         t0 = vw / np.linalg.norm(vw)
         for ds in (0.02, 0.005, 0.05, 0.001):
             try:
-                first = tracer.correct(src_pt.w, t0, ds)
+                first = tracer.correct(w_src, t0, ds)
             except NoConvergence:
                 continue
             # it must be a new orbit: not a fixed point of the single-period map
@@ -469,7 +634,7 @@ class _Run:
                                   'source': f'period_doubling at {pd[self.column]!r}'})
             return None
         # orient the tangent away from the period-n branch
-        if first.t @ (first.w - src_pt.w) < 0:
+        if first.t @ (first.w - w_src) < 0:
             first.t = -first.t
             first.tests = tracer.tests(first.orbit, first.t)
         return self.branch(tracer, first, branch, budget,

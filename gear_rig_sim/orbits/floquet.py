@@ -55,6 +55,51 @@ def multipliers(m: np.ndarray) -> np.ndarray:
     return mu[order]
 
 
+def product_multipliers(jacobians: list[np.ndarray], sweeps: int = 6) -> np.ndarray:
+    """Eigenvalues of M_{m-1}···M_0 without forming the product (periodic QR).
+
+    Over 50 mesh periods the multipliers span 1e-30 to 1e+20; the product's eigenvalues by
+    ``eigvals`` are then accurate only to ε·|M| ≈ 1e4 absolute, and the small ones (and so the
+    signs of det(M ∓ I)) are noise. Here M_k Q_k = Q_{k+1} R_k round the orbit, repeated until
+    the basis comes back to itself (simultaneous iteration: each sweep shrinks the coupling by
+    the ratio of neighbouring moduli). Then Q_0ᵀ M Q_0 = (Q_0ᵀ Q_m) R, R = Π R_k upper
+    triangular with each entry of relative accuracy, and the eigenvalues are those of its
+    diagonal blocks (1×1 for a real multiplier, 2×2 for a complex pair or a pair of equal
+    modulus that has not separated in ``sweeps``), each from its own blocks of Q_0ᵀ Q_m and R: the entries
+    coupling it to the blocks above are rounding in Q times R's large upper entries. Largest
+    modulus first, as :func:`multipliers`.
+    """
+    d = jacobians[0].shape[0]
+    q = np.eye(d)
+    for _ in range(sweeps):
+        q0 = q
+        r_all = np.eye(d)
+        for mk in jacobians:
+            q, r = np.linalg.qr(mk @ q)
+            sg = np.where(np.diag(r) < 0, -1.0, 1.0)
+            q = q * sg
+            r = sg[:, None] * r
+            r_all = r @ r_all
+        s = q0.T @ q
+        if np.max(np.tril(np.abs(s), -1), initial=0.0) < 1e-15:
+            break
+    mu = []
+    i = 0
+    while i < d:
+        j = i + 1
+        # grow the block while anything below it still couples to it
+        while j < d and np.max(np.abs(s[j:, i:j])) > 1e-12:
+            j += 1
+        # the block of S·R from the blocks alone: what couples it to the blocks above is
+        # rounding in S times R's (possibly huge) upper entries, not part of the product
+        blk = s[i:j, i:j] @ r_all[i:j, i:j]
+        mu.extend(np.linalg.eigvals(blk) if j - i > 1 else [blk[0, 0]])
+        i = j
+    mu = np.array(mu, dtype=complex)
+    order = np.lexsort((-mu.real, -np.abs(mu)))
+    return mu[order]
+
+
 def free_rotation_multiplier(flow: FlowMap, z: np.ndarray, lam: float) -> float | None:
     """d(free angle after nT)/d(free angle at 0), by a central difference; None if no free angle.
 

@@ -193,8 +193,8 @@ class FlowMap:
         self._p_base = pack(self.values)
         self.chart = Chart(self._p_base, self.values['clutch_config'], fd_factor)
         self.fd_factor = float(fd_factor)
-        self._cache_lam: float | None = None
-        self._cache_p: np.ndarray | None = None
+        # λ, λ - δ, λ + δ of one linearisation: multiple shooting alternates between them
+        self._cache: dict[float, np.ndarray] = {}
 
     def with_period_multiple(self, n: int) -> 'FlowMap':
         return FlowMap(self.values, self.parameter, self.steps_per_period, n, self.phase,
@@ -218,8 +218,9 @@ class FlowMap:
 
     def packed(self, lam: float) -> np.ndarray:
         """The kernel vector at λ with P_DT = T/N (range-checked, not re-validated for dt)."""
-        if self._cache_lam == lam:
-            return self._cache_p
+        hit = self._cache.get(lam)
+        if hit is not None:
+            return hit
         if self.parameter == 'mesh_frequency':
             if not lam > 0.0:
                 raise ParameterError('mesh_frequency', f'{lam} must be > 0 Hz')
@@ -229,17 +230,29 @@ class FlowMap:
             p = pack(self.values_at(lam))
         fm = self.mesh_frequency(lam)
         p[K.P_DT] = self.mesh_cycles / fm / self.steps_per_period
-        self._cache_lam, self._cache_p = lam, p
+        if len(self._cache) >= 4:
+            self._cache.pop(next(iter(self._cache)))
+        self._cache[lam] = p
         return p
 
     def flow(self, z: np.ndarray, lam: float, record: bool = False,
              rigid: tuple[float, float] = (0.0, 0.0), periods: int | None = None) -> FlowResult:
         """Integrate from reduced state z at the section over ``periods`` (default n) periods."""
+        n = self.steps_per_period * (self.period_multiple if periods is None else periods)
+        return self.segment(z, lam, self.phase, n, record, rigid)
+
+    def segment(self, z: np.ndarray, lam: float, phase: float, steps: int,
+                record: bool = False, rigid: tuple[float, float] = (0.0, 0.0)) -> FlowResult:
+        """Integrate ``steps`` steps of T/N from reduced state z at mesh phase ``phase``.
+
+        A piece of the period map, for multiple shooting (``segments.Segments``): the step is
+        the period map's own, so the pieces compose to the map exactly.
+        """
         p = self.packed(lam)
         fm = self.mesh_frequency(lam)
         y = self.chart.to_state(np.asarray(z, dtype=float), rigid)
-        clock = np.array([self.phase, fm, fm, 0.0])
-        n = self.steps_per_period * (self.period_multiple if periods is None else periods)
+        clock = np.array([phase, fm, fm, 0.0])
+        n = int(steps)
         acc = np.zeros(K.A_SIZE)
         K.init_accumulator(y, clock, p, acc)
         dte = np.empty(n) if record else np.empty(0)

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..model import kernel as K
 from .floquet import (Linearisation, free_rotation_multiplier, is_stable, monodromy,
-                      multipliers)
+                      multipliers, product_multipliers)
 from .flow import FlowMap
 
 #: Newton stops when the residual |P(z) - z| is below this many FD steps in every coordinate
@@ -123,7 +123,9 @@ def make_orbit(flow: FlowMap, z: np.ndarray, lam: float, lin: Linearisation | No
         lin = monodromy(flow, z, lam, record=True)
     h = flow.chart.fd_scale
     res = float(np.max(np.abs(lin.base.z - z) / h))
-    mu = multipliers(lin.monodromy)
+    jacs = getattr(lin, 'jacobians', None)
+    mu = product_multipliers(jacs) if jacs is not None and len(jacs) > 1 else \
+        multipliers(lin.monodromy)
     return Orbit(lam=float(lam), z=np.array(z, dtype=float), period_multiple=flow.period_multiple,
                  stats=orbit_stats(flow, lin, lam), multipliers=mu, monodromy=lin.monodromy,
                  free_rotation_multiplier=free_rotation_multiplier(flow, z, lam),
