@@ -280,7 +280,8 @@ class _Tracer:
                 z, lam, lin, g, jac = self._evaluate(w)
                 return self.point(z, lam, lin, jac, t_from if t_prev is None else t_prev,
                                   first, g)
-        for it in range(first, self.s.newton_max_iter + 1):
+        last = first + self.s.newton_max_iter   # full Newton gets its own budget
+        for it in range(first, last + 1):
             try:
                 z, lam, lin, g, jac = self._evaluate(w)
             except ParameterError as exc:      # the iterate left the parameter's range
@@ -290,7 +291,7 @@ class _Tracer:
             res = float(np.max(np.abs(g)))
             if res < self.s.newton_tol:
                 return self.point(z, lam, lin, jac, t_from if t_prev is None else t_prev, it, g)
-            if it == self.s.newton_max_iter:
+            if it == last:
                 break
             f = np.r_[g, t_from @ (w - w_from) - ds]
             try:
@@ -429,7 +430,10 @@ class _Tracer:
             s_try = hi - fhi * (hi - lo) / (fhi - flo) if fhi != flo else 0.5 * (lo + hi)
             if not (lo + 0.01 * (hi - lo) < s_try < hi - 0.01 * (hi - lo)):
                 s_try = 0.5 * (lo + hi)
-            p = self.correct(a.w, a.t, s_try, t_prev=a.t, jac_from=a.jac)
+            try:
+                p = self.correct(a.w, a.t, s_try, t_prev=a.t, jac_from=a.jac)
+            except NoConvergence:
+                break                      # the best end of the bracket so far
             f = p.tests[key]
             if f == 0.0:
                 return p

@@ -247,6 +247,66 @@ def test_forcing_period_with_excitation():
     assert np.max(np.abs(one_mesh.flow(orbit.z, 1500.0).z - orbit.z) / h) > 1.0
 
 
+# --- excitation: multiple shooting through the folds ---
+
+def test_driver_excited_branch_passes_both_folds_of_the_secondary_resonance():
+    """NC, driver excitation (T = 50/fm), 1000-1300 Hz: up the lower branch, round the fold
+    near 1153 Hz, back along the unstable middle branch, round the fold near 1022 Hz and up
+    the upper branch to the bound. Checked against a settled Rig run (the sweep's kernel at
+    its dt, not the flow map) and against single shooting of the 50T map."""
+    r = continue_branch({'excitation': 'driver'},
+                        ContinuationSettings(start=1000.0, stop=1300.0, max_parameter_step=0.02))
+    assert r.stop_reason.startswith('parameter_bound: reached stop')
+    assert r.branches[0]['shooting_segments'] == 50
+    folds = sorted(s['mesh_frequency_hz'] for s in r.special_points if s['kind'] == 'fold')
+    assert len(folds) == 2 and 1021 < folds[0] < 1024 and 1151 < folds[1] < 1154, folds
+    for s in r.special_points:
+        if s['kind'] == 'fold':
+            mus = np.array([complex(*m) for m in s['multipliers']])
+            assert np.min(np.abs(mus - 1.0)) < 1e-3
+    # three orbits at 1100 Hz: stable, unstable (a real multiplier far above 1), stable
+    fm = 1100.0
+    rows = r.rows
+    at = []
+    for a, b in zip(rows, rows[1:]):
+        if (a['mesh_frequency_hz'] - fm) * (b['mesh_frequency_hz'] - fm) <= 0:
+            u = (fm - a['mesh_frequency_hz']) / (b['mesh_frequency_hz'] - a['mesh_frequency_hz'])
+            at.append((a['odte_m'] + u * (b['odte_m'] - a['odte_m']), a, b))
+    assert [x[1]['stable'] & x[2]['stable'] for x in sorted(at, key=lambda q: q[0])] == [1, 0, 1]
+    mid = sorted(at, key=lambda q: q[0])[1][1]
+    assert mid['max_abs_multiplier'] > 1e3 and abs(mid['multiplier_1_im']) == 0.0
+    model = GearPair.from_values({'excitation': 'driver'})
+    rig = Rig(model, fm)
+    rig.run(200_000)
+    stats = rig.measure(20_000)
+    assert min(x[0] for x in at) == pytest.approx(stats.odte_m, rel=1e-3)
+    # a stable row's state is a fixed point of the single 50T map as well
+    _, flow = _flow({'excitation': 'driver'})
+    row = min((q for q in rows if q['stable']), key=lambda q: abs(q['mesh_frequency_hz'] - fm))
+    z = np.array([row['state_dte'], row['state_dte_rate']])
+    assert np.max(np.abs(flow.flow(z, row['mesh_frequency_hz']).z - z)
+                  / flow.chart.fd_scale) < 0.1
+
+
+def test_multipliers_of_a_product_keep_their_dynamic_range():
+    """Periodic QR against eigvals where eigvals is accurate, and where it is not: 50 factors
+    with multipliers 2.619 and -0.0191 each, so the product's are 8e20 and 1.1e-86 (their
+    product is det(A)^50)."""
+    from gear_rig_sim.orbits.floquet import product_multipliers
+    rng = np.random.default_rng(1)
+    for d in (2, 4, 6):
+        js = [0.8 * rng.normal(size=(d, d)) for _ in range(8)]
+        m = np.linalg.multi_dot(js[::-1])
+        assert np.allclose(np.sort_complex(product_multipliers(js)),
+                           np.sort_complex(np.linalg.eigvals(m)), rtol=1e-8, atol=1e-12)
+    a = np.array([[2.5, 1.0], [0.3, 0.1]])
+    lam = np.linalg.eigvals(a)
+    mu = product_multipliers([a] * 50)
+    assert mu[0].real == pytest.approx(max(lam) ** 50, rel=1e-9)
+    assert mu[1].real == pytest.approx(min(lam) ** 50, rel=1e-6)
+    assert np.prod(mu).real == pytest.approx(np.linalg.det(a) ** 50, rel=1e-6)
+
+
 # --- bad input and the CLI ---
 
 @pytest.mark.parametrize('args,name', [
