@@ -98,6 +98,10 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument('--jobs', metavar='N', help='processes for --case branches (default: one per '
                                                 'core)')
     add_cluster_arguments(o)
+    o.add_argument('--rrd', metavar='FILE.rrd',
+                   help='also write a Rerun recording of the branch (ODTE against the '
+                        'parameter, stable and unstable parts, special points, the sweep); '
+                        'with --case, <rrd-stem>_<NAME>.rrd')
     return ap
 
 
@@ -267,6 +271,30 @@ def _write(b: _Branch, result, sweep, sweep_csv, argv, wall: float) -> None:
                       'sweep_csv': sweep_csv, 'wall_time_s': round(wall, 3)})
 
 
+def _rrd_path(text: str | None, case: str | None = None) -> Path | None:
+    """--rrd: a writable FILE.rrd (a case's beside it, named after it), or None."""
+    if text is None:
+        return None
+    path = Path(text)
+    if path.suffix.lower() != '.rrd':
+        raise ParameterError('rrd', f'{text!r} must end in .rrd')
+    if case is not None:
+        path = path.with_name(f'{path.stem}_{case}.rrd')
+    _writable('rrd', path)
+    return path
+
+
+def _write_rrd(b: _Branch, result, sweep, err) -> None:
+    """The branch's Rerun recording, when --rrd asked for one (``b.rrd_path``)."""
+    path = getattr(b, 'rrd_path', None)
+    if path is None:
+        return
+    from ..viz.branch_rrd import write_rrd
+    write_rrd(path, result.rows, result.special_points, result.column,
+              b.settings.use_log, sweep)
+    err.write(f'{PROG}: {b.name + ": " if b.name else ""}wrote the Rerun recording {path}\n')
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     err = sys.stderr
@@ -289,6 +317,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         cluster = cluster_from_args(args, n_proc)
         branches = _plan(args, values, settings)
         sweep = _sweep_rows(args.sweep_csv)
+        for b in branches:
+            b.rrd_path = _rrd_path(args.rrd, b.name)
     except ParameterError as exc:
         err.write(f'{PROG}: error: {exc.name}: {exc.reason}\n')
         return 2
@@ -303,6 +333,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     wall = time.monotonic() - t0
     _write(b, result, sweep, args.sweep_csv, argv, wall)
+    _write_rrd(b, result, sweep, err)
     _report(b, result, wall, err)
     return 1 if result.fault else 0
 
@@ -321,6 +352,7 @@ def _run_tasks(branches, sweep, sweep_csv, argv, err, cluster, n_proc) -> int:
             return
         wall = time.monotonic() - t0
         _write(b, result, sweep, sweep_csv, argv, wall)
+        _write_rrd(b, result, sweep, err)
         _report(b, result, wall, err)
         if result.fault:
             faults.append(b.name)

@@ -373,6 +373,70 @@ def test_cli_end_to_end(tmp_path, capsys):
     assert len(x) == len(rows) and st.dtype == bool and y[0] > 0
 
 
+def _rrd_instances(path):
+    """entity -> (static rows, instances of its positions/strips/scalars) of an .rrd."""
+    from rerun.chunk import RrdReader
+    out = {}
+    for chunk in RrdReader(path).stream().to_chunks():
+        rb = chunk.to_record_batch()
+        n = 0
+        for name in rb.schema.names:
+            if name.endswith(('Points2D:positions', 'LineStrips2D:strips')):
+                n += sum(len(x) for x in rb.column(name).to_pylist() if x is not None)
+            elif name.endswith('Scalars:scalars'):
+                n += chunk.num_rows
+        if n:
+            out[chunk.entity_path] = out.get(chunk.entity_path, 0) + n
+    return out
+
+
+def test_cli_rrd_logs_the_branch_with_stability_beside_a_sweep(tmp_path, capsys):
+    """--rrd: read back with rerun's RrdReader. The stable and unstable points together are
+    the CSV's rows, each special point of the JSON is there with its label, and so is every
+    sweep point; the blueprint is in the file."""
+    import csv as _csv
+    from rerun.chunk import RrdReader
+    from gear_rig_sim.sweep.results import CSV_COLUMNS
+    sweep = tmp_path / 'sweep.csv'
+    pts = [('up', f, 3e-7) for f in (2150.0, 2200.0, 2250.0)] + [('down', 2300.0, 9e-7),
+                                                                  ('down', 2200.0, 1e-6)]
+    with open(sweep, 'w', newline='') as fh:
+        w = _csv.DictWriter(fh, fieldnames=CSV_COLUMNS, restval='0')
+        w.writeheader()
+        for i, (d, f, o) in enumerate(pts):
+            w.writerow({'direction': d, 'point': i, 'mesh_frequency_hz': f, 'odte_m': o,
+                        'status': 'ok'})
+    out, rrd = tmp_path / 'b.csv', tmp_path / 'b.rrd'
+    assert cli_main(['--f-start', '2150', '--f-stop', '2300', '--out', str(out),
+                     '--sweep-csv', str(sweep), '--rrd', str(rrd)]) == 0
+    assert 'Rerun recording' in capsys.readouterr().err
+    rows = read_csv_rows(out)
+    doc = json.loads(out.with_suffix('.json').read_text())
+    got = _rrd_instances(rrd)
+    n_st = sum(r['stable'] == '1' for r in rows)
+    assert n_st and n_st < len(rows)
+    assert got['/branch/plot/b0/points_stable'] == n_st
+    assert got['/branch/plot/b0/points_unstable'] == len(rows) - n_st
+    assert got['/branch/plot/b0/stable'] >= 1 and got['/branch/plot/b0/unstable'] >= 1
+    assert got['/branch/plot/special'] == len(doc['special_points']) > 0
+    assert got['/branch/plot/sweep_up'] == 3 and got['/branch/plot/sweep_down'] == 2
+    assert got['/branch/series/odte/b0'] == got['/branch/series/max_abs_multiplier/b0'] \
+        == len(rows)
+    reader = RrdReader(rrd)
+    assert reader.blueprints(), 'no blueprint in the .rrd'
+    labels = []
+    for chunk in reader.stream().to_chunks():
+        if chunk.entity_path == '/branch/plot/special':
+            labels += chunk.to_record_batch().column('Points2D:labels').to_pylist()[0]
+    assert any(lab.startswith('fold') for lab in labels)
+    # bad --rrd: exit 2, one line, nothing written
+    bad = tmp_path / 'bad'
+    bad.mkdir()
+    assert cli_main(['--out', str(bad / 'x.csv'), '--rrd', str(bad / 'x.txt')]) == 2
+    assert capsys.readouterr().err.startswith('continuation: error: rrd: ')
+    assert list(bad.iterdir()) == []
+
+
 def read_csv_rows(path):
     import csv
     with open(path, newline='') as fh:
