@@ -247,6 +247,104 @@ def test_forcing_period_with_excitation():
     assert np.max(np.abs(one_mesh.flow(orbit.z, 1500.0).z - orbit.z) / h) > 1.0
 
 
+# --- force jumps: saltation through wide finite differences ---
+
+def test_wide_fd_multipliers_carry_the_saltation_of_a_jumping_force():
+    """mesh_damping_in_backlash false at 2500 Hz (teeth apart 40 % of the time): the damping
+    force jumps by c·ẋ at each edge. At 8192 steps per period the fixed-step map is a fine
+    staircase (pieces of ~1e-9 m, jumps of ~4e-6 m/s). An FD step of 1e3-3e3 default steps
+    spans hundreds of pieces, and its multipliers agree with the monodromy fitted to the decay
+    of small perturbations over many periods (least squares δ_{k+1} = A δ_k, independent of
+    the FD step) and with each other. The default step (×1) stays inside one piece and gives
+    the product of the per-step Jacobians, without the saltation term: its trace is off by
+    0.016. (|μ| differs less, 0.817 against 0.816: for a complex pair |μ|² = det M, and the
+    saltation matrices of a jump in damping force have det 1.)"""
+    from gear_rig_sim.orbits.floquet import monodromy, multipliers
+    fm, n = 2500.0, 8192
+    model = GearPair.from_values({'mesh_damping_in_backlash': False})
+    coarse = FlowMap(model.values, 'mesh_frequency', 512, 1)
+    z = coarse.flow(coarse.chart.reduce(model.static_equilibrium()), fm, periods=3000).z
+    flow = FlowMap(model.values, 'mesh_frequency', n, 1)
+    z = flow.flow(z, fm, periods=200).z
+    rec = flow.flow(z, fm, record=True)
+    assert rec.acc[K.A_SEPARATED] / n > 0.3
+    h = flow.chart.fd_scale
+    assert np.max(np.abs(rec.z - z) / h) < 10        # settled to within a few FD steps
+    x, y = [], []
+    for d0 in ([3e-7, 0.0], [0.0, 3e-3], [-3e-7, 0.0], [0.0, -3e-3]):
+        zz, prev = z + np.array(d0), np.array(d0) / h
+        for _ in range(12):
+            zz = flow.flow(zz, fm).z
+            cur = (zz - z) / h
+            if np.linalg.norm(cur) > 300:             # well above the staircase
+                x.append(prev)
+                y.append(cur)
+            prev = cur
+    fit = np.linalg.eigvals(np.array(y).T @ np.linalg.pinv(np.array(x).T))
+    assert len(x) > 30 and abs(fit[0].imag) > 0.5     # a complex pair
+    fit = fit[np.argmax(fit.imag)]
+    mus = {}
+    for fac in (1.0, 1e3, 3e3):
+        wide = FlowMap(model.values, 'mesh_frequency', n, 1, fd_factor=fac)
+        mu = multipliers(monodromy(wide, z, fm, record=False).monodromy)
+        mus[fac] = mu[np.argmax(mu.imag)]
+    for fac in (1e3, 3e3):
+        assert abs(mus[fac] - fit) < 3e-3, (fac, mus[fac], fit)
+        assert abs(abs(mus[fac]) - abs(fit)) < 1.5e-3
+    assert abs(mus[1e3] - mus[3e3]) < 1e-3
+    assert abs(mus[1.0].real - fit.real) > 5e-3       # no saltation in a one-piece difference
+
+
+# --- Neimark-Sacker ---
+
+def _hill_monodromy(values, fm):
+    """Independent: the linear Hill equation M q'' + C q' + K(k(t)) q = 0 with the teeth in
+    contact and the clutches engaged (linear_system's matrices, k(t) the kernel's Fourier
+    stiffness), over one mesh period with scipy's DOP853."""
+    model = GearPair.from_values(values)
+    m, k0, c = linear_system(model.values, 0.0)
+    g = linear_system(model.values, 1.0)[1] - k0
+    n = len(m)
+    mi = np.linalg.inv(m)
+
+    def rhs(t, y):
+        kt = k0 + K.mesh_stiffness(fm * t, model.p) * g
+        return np.r_[y[n:], -mi @ (kt @ y[:n] + c @ y[n:])]
+    cols = [solve_ivp(rhs, (0, 1 / fm), e, method='DOP853', rtol=1e-11, atol=1e-14).y[:, -1]
+            for e in np.eye(2 * n)]
+    return np.linalg.eigvals(np.column_stack(cols))
+
+
+NS_CASE = {'clutch_config': 'CB', 'clutch_stiffness': 1.5e5, 'mesh_damping_ratio': 0.005,
+           'clutch_damping_ratio': 0.001}
+
+
+def test_neimark_sacker_of_a_combination_resonance_in_cb():
+    """CB, a stiff clutch (1.5e5 N m/rad) and light damping, no excitation: a complex pair
+    of the period-1 orbit leaves the unit circle at 4227.8 Hz (arg μ ≈ 31.5°) while the teeth
+    stay in contact, so the linear Hill equation (scipy) confirms it independently."""
+    r = continue_branch(NS_CASE, ContinuationSettings(start=4215.0, stop=4240.0,
+                                                      branch_switching=False))
+    assert r.stop_reason.startswith('parameter_bound')
+    ns = [s for s in r.special_points if s['kind'] == 'neimark_sacker']
+    assert len(ns) == 1, r.special_points
+    f_ns = ns[0]['mesh_frequency_hz']
+    assert 4226 < f_ns < 4230
+    mus = np.array([complex(*m) for m in ns[0]['multipliers']])
+    pair = mus[np.abs(np.abs(mus) - 1) < 1e-4]
+    assert len(pair) == 2 and abs(pair[0].imag) > 0.3
+    assert all(row['separation_fraction'] == 0.0 for row in r.rows)
+    before = [row for row in r.rows if row['mesh_frequency_hz'] < f_ns - 1]
+    after = [row for row in r.rows if row['mesh_frequency_hz'] > f_ns + 1]
+    assert all(row['stable'] for row in before) and not any(row['stable'] for row in after)
+    ind = _hill_monodromy(NS_CASE, f_ns)
+    on = ind[np.abs(ind.imag) > 0.3]
+    assert np.min(np.abs(np.abs(on) - 1.0)) < 2e-5
+    assert np.min(np.abs(on - pair[0])) < 1e-3 or np.min(np.abs(on - pair[1])) < 1e-3
+    assert np.max(np.abs(_hill_monodromy(NS_CASE, f_ns - 5))) < 1.0 < np.max(np.abs(
+        _hill_monodromy(NS_CASE, f_ns + 5)))
+
+
 # --- excitation: multiple shooting through the folds ---
 
 def test_driver_excited_branch_passes_both_folds_of_the_secondary_resonance():
