@@ -1,7 +1,7 @@
 """Continuation wall time: NC 1000-5000 Hz through both folds, stability at every point, beside
 the 324-point up/down run_sweep at default windows; and a driver-excited branch (period 50 mesh
-periods). One core. Numba compile is excluded by a short warm-up continuation first (the kernel
-is cached on disk anyway)."""
+periods, multiple shooting over its 50 mesh periods). One core. Numba compile is excluded by a
+short warm-up continuation first (the kernel is cached on disk anyway)."""
 from __future__ import annotations
 
 import os
@@ -39,6 +39,11 @@ def main() -> int:
     print(f'| NC + driver excitation (T = 50/fm) ({folds} folds) | {len(ex.rows)} | {w3:.2f} s '
           f'| {c3:.2f} s | <= 60 s |')
     print(f'stop reasons: {nc.stop_reason}; {ex.stop_reason}')
+    f = [r['mesh_frequency_hz'] for r in ex.rows]
+    print(f'excited branch: {min(f):.1f}-{max(f):.1f} Hz, '
+          f'{ex.branches[0].get("shooting_segments")} shooting pieces, folds at '
+          + ', '.join(f'{s["mesh_frequency_hz"]:.2f}' for s in ex.special_points
+                      if s['kind'] == 'fold') + ' Hz')
     return 0 if w1 <= 5 and w3 <= 60 else 1
 
 
