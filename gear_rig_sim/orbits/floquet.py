@@ -65,9 +65,9 @@ def product_multipliers(jacobians: list[np.ndarray], sweeps: int = 6) -> np.ndar
     the ratio of neighbouring moduli). Then Q_0ᵀ M Q_0 = (Q_0ᵀ Q_m) R, R = Π R_k upper
     triangular with each entry of relative accuracy, and the eigenvalues are those of its
     diagonal blocks (1×1 for a real multiplier, 2×2 for a complex pair or a pair of equal
-    modulus that has not separated in ``sweeps``), each from its own blocks of Q_0ᵀ Q_m and R: the entries
-    coupling it to the blocks above are rounding in Q times R's large upper entries. Largest
-    modulus first, as :func:`multipliers`.
+    modulus that has not separated in ``sweeps``), each from its own blocks of Q_0ᵀ Q_m and R:
+    the entries coupling it to the blocks above are rounding in Q times R's large upper
+    entries. Largest modulus first, as :func:`multipliers`.
     """
     d = jacobians[0].shape[0]
     q = np.eye(d)

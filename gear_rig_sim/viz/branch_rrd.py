@@ -131,9 +131,9 @@ def log_branch(rec, rows: list[dict], special_points: Iterable[dict], column: st
     geo = _Geometry(float(allp.min()), float(allp.max()), float(np.nanmax(odte)), log_parameter)
     radius = 0.003
     # axes and ticks
-    rec.log('branch/plot/axes', rr.LineStrips2D([[[0.0, 0.0], [WIDTH, 0.0]], [[0.0, 0.0],
-                                                                          [0.0, -1.0]]],
-                                                colors=GREY, radii=radius * 0.7), static=True)
+    axes = [[[0.0, 0.0], [WIDTH, 0.0]], [[0.0, 0.0], [0.0, -1.0]]]
+    rec.log('branch/plot/axes', rr.LineStrips2D(axes, colors=GREY, radii=radius * 0.7),
+            static=True)
     tv = geo.tick_values()
     rec.log('branch/plot/x_ticks', rr.Points2D(np.c_[geo.x(tv), np.zeros_like(tv)],
                                                radii=radius * 1.5, colors=GREY,
