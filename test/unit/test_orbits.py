@@ -247,6 +247,164 @@ def test_forcing_period_with_excitation():
     assert np.max(np.abs(one_mesh.flow(orbit.z, 1500.0).z - orbit.z) / h) > 1.0
 
 
+# --- force jumps: saltation through wide finite differences ---
+
+def test_wide_fd_multipliers_carry_the_saltation_of_a_jumping_force():
+    """mesh_damping_in_backlash false at 2500 Hz (teeth apart 40 % of the time): the damping
+    force jumps by c·ẋ at each edge. At 8192 steps per period the fixed-step map is a fine
+    staircase (pieces of ~1e-9 m, jumps of ~4e-6 m/s). An FD step of 1e3-3e3 default steps
+    spans hundreds of pieces, and its multipliers agree with the monodromy fitted to the decay
+    of small perturbations over many periods (least squares δ_{k+1} = A δ_k, independent of
+    the FD step) and with each other. The default step (×1) stays inside one piece and gives
+    the product of the per-step Jacobians, without the saltation term: its trace is off by
+    0.016. (|μ| differs less, 0.817 against 0.816: for a complex pair |μ|² = det M, and the
+    saltation matrices of a jump in damping force have det 1.)"""
+    from gear_rig_sim.orbits.floquet import monodromy, multipliers
+    fm, n = 2500.0, 8192
+    model = GearPair.from_values({'mesh_damping_in_backlash': False})
+    coarse = FlowMap(model.values, 'mesh_frequency', 512, 1)
+    z = coarse.flow(coarse.chart.reduce(model.static_equilibrium()), fm, periods=3000).z
+    flow = FlowMap(model.values, 'mesh_frequency', n, 1)
+    z = flow.flow(z, fm, periods=200).z
+    rec = flow.flow(z, fm, record=True)
+    assert rec.acc[K.A_SEPARATED] / n > 0.3
+    h = flow.chart.fd_scale
+    assert np.max(np.abs(rec.z - z) / h) < 10        # settled to within a few FD steps
+    x, y = [], []
+    for d0 in ([3e-7, 0.0], [0.0, 3e-3], [-3e-7, 0.0], [0.0, -3e-3]):
+        zz, prev = z + np.array(d0), np.array(d0) / h
+        for _ in range(12):
+            zz = flow.flow(zz, fm).z
+            cur = (zz - z) / h
+            if np.linalg.norm(cur) > 300:             # well above the staircase
+                x.append(prev)
+                y.append(cur)
+            prev = cur
+    fit = np.linalg.eigvals(np.array(y).T @ np.linalg.pinv(np.array(x).T))
+    assert len(x) > 30 and abs(fit[0].imag) > 0.5     # a complex pair
+    fit = fit[np.argmax(fit.imag)]
+    mus = {}
+    for fac in (1.0, 1e3, 3e3):
+        wide = FlowMap(model.values, 'mesh_frequency', n, 1, fd_factor=fac)
+        mu = multipliers(monodromy(wide, z, fm, record=False).monodromy)
+        mus[fac] = mu[np.argmax(mu.imag)]
+    for fac in (1e3, 3e3):
+        assert abs(mus[fac] - fit) < 3e-3, (fac, mus[fac], fit)
+        assert abs(abs(mus[fac]) - abs(fit)) < 1.5e-3
+    assert abs(mus[1e3] - mus[3e3]) < 1e-3
+    assert abs(mus[1.0].real - fit.real) > 5e-3       # no saltation in a one-piece difference
+
+
+# --- Neimark-Sacker ---
+
+def _hill_monodromy(values, fm):
+    """Independent: the linear Hill equation M q'' + C q' + K(k(t)) q = 0 with the teeth in
+    contact and the clutches engaged (linear_system's matrices, k(t) the kernel's Fourier
+    stiffness), over one mesh period with scipy's DOP853."""
+    model = GearPair.from_values(values)
+    m, k0, c = linear_system(model.values, 0.0)
+    g = linear_system(model.values, 1.0)[1] - k0
+    n = len(m)
+    mi = np.linalg.inv(m)
+
+    def rhs(t, y):
+        kt = k0 + K.mesh_stiffness(fm * t, model.p) * g
+        return np.r_[y[n:], -mi @ (kt @ y[:n] + c @ y[n:])]
+    cols = [solve_ivp(rhs, (0, 1 / fm), e, method='DOP853', rtol=1e-11, atol=1e-14).y[:, -1]
+            for e in np.eye(2 * n)]
+    return np.linalg.eigvals(np.column_stack(cols))
+
+
+NS_CASE = {'clutch_config': 'CB', 'clutch_stiffness': 1.5e5, 'mesh_damping_ratio': 0.005,
+           'clutch_damping_ratio': 0.001}
+
+
+def test_neimark_sacker_of_a_combination_resonance_in_cb():
+    """CB, a stiff clutch (1.5e5 N m/rad) and light damping, no excitation: a complex pair
+    of the period-1 orbit leaves the unit circle at 4227.8 Hz (arg μ ≈ 31.5°) while the teeth
+    stay in contact, so the linear Hill equation (scipy) confirms it independently."""
+    r = continue_branch(NS_CASE, ContinuationSettings(start=4215.0, stop=4240.0,
+                                                      branch_switching=False))
+    assert r.stop_reason.startswith('parameter_bound')
+    ns = [s for s in r.special_points if s['kind'] == 'neimark_sacker']
+    assert len(ns) == 1, r.special_points
+    f_ns = ns[0]['mesh_frequency_hz']
+    assert 4226 < f_ns < 4230
+    mus = np.array([complex(*m) for m in ns[0]['multipliers']])
+    pair = mus[np.abs(np.abs(mus) - 1) < 1e-4]
+    assert len(pair) == 2 and abs(pair[0].imag) > 0.3
+    assert all(row['separation_fraction'] == 0.0 for row in r.rows)
+    before = [row for row in r.rows if row['mesh_frequency_hz'] < f_ns - 1]
+    after = [row for row in r.rows if row['mesh_frequency_hz'] > f_ns + 1]
+    assert all(row['stable'] for row in before) and not any(row['stable'] for row in after)
+    ind = _hill_monodromy(NS_CASE, f_ns)
+    on = ind[np.abs(ind.imag) > 0.3]
+    assert np.min(np.abs(np.abs(on) - 1.0)) < 2e-5
+    assert np.min(np.abs(on - pair[0])) < 1e-3 or np.min(np.abs(on - pair[1])) < 1e-3
+    assert np.max(np.abs(_hill_monodromy(NS_CASE, f_ns - 5))) < 1.0 < np.max(np.abs(
+        _hill_monodromy(NS_CASE, f_ns + 5)))
+
+
+# --- excitation: multiple shooting through the folds ---
+
+def test_driver_excited_branch_passes_both_folds_of_the_secondary_resonance():
+    """NC, driver excitation (T = 50/fm), 1000-1300 Hz: up the lower branch, round the fold
+    near 1153 Hz, back along the unstable middle branch, round the fold near 1022 Hz and up
+    the upper branch to the bound. Checked against a settled Rig run (the sweep's kernel at
+    its dt, not the flow map) and against single shooting of the 50T map."""
+    r = continue_branch({'excitation': 'driver'},
+                        ContinuationSettings(start=1000.0, stop=1300.0, max_parameter_step=0.02))
+    assert r.stop_reason.startswith('parameter_bound: reached stop')
+    assert r.branches[0]['shooting_segments'] == 50
+    folds = sorted(s['mesh_frequency_hz'] for s in r.special_points if s['kind'] == 'fold')
+    assert len(folds) == 2 and 1021 < folds[0] < 1024 and 1151 < folds[1] < 1154, folds
+    for s in r.special_points:
+        if s['kind'] == 'fold':
+            mus = np.array([complex(*m) for m in s['multipliers']])
+            assert np.min(np.abs(mus - 1.0)) < 1e-3
+    # three orbits at 1100 Hz: stable, unstable (a real multiplier far above 1), stable
+    fm = 1100.0
+    rows = r.rows
+    at = []
+    for a, b in zip(rows, rows[1:]):
+        if (a['mesh_frequency_hz'] - fm) * (b['mesh_frequency_hz'] - fm) <= 0:
+            u = (fm - a['mesh_frequency_hz']) / (b['mesh_frequency_hz'] - a['mesh_frequency_hz'])
+            at.append((a['odte_m'] + u * (b['odte_m'] - a['odte_m']), a, b))
+    assert [x[1]['stable'] & x[2]['stable'] for x in sorted(at, key=lambda q: q[0])] == [1, 0, 1]
+    mid = sorted(at, key=lambda q: q[0])[1][1]
+    assert mid['max_abs_multiplier'] > 1e3 and abs(mid['multiplier_1_im']) == 0.0
+    model = GearPair.from_values({'excitation': 'driver'})
+    rig = Rig(model, fm)
+    rig.run(200_000)
+    stats = rig.measure(20_000)
+    assert min(x[0] for x in at) == pytest.approx(stats.odte_m, rel=1e-3)
+    # a stable row's state is a fixed point of the single 50T map as well
+    _, flow = _flow({'excitation': 'driver'})
+    row = min((q for q in rows if q['stable']), key=lambda q: abs(q['mesh_frequency_hz'] - fm))
+    z = np.array([row['state_dte'], row['state_dte_rate']])
+    assert np.max(np.abs(flow.flow(z, row['mesh_frequency_hz']).z - z)
+                  / flow.chart.fd_scale) < 0.1
+
+
+def test_multipliers_of_a_product_keep_their_dynamic_range():
+    """Periodic QR against eigvals where eigvals is accurate, and where it is not: 50 factors
+    with multipliers 2.619 and -0.0191 each, so the product's are 8e20 and 1.1e-86 (their
+    product is det(A)^50)."""
+    from gear_rig_sim.orbits.floquet import product_multipliers
+    rng = np.random.default_rng(1)
+    for d in (2, 4, 6):
+        js = [0.8 * rng.normal(size=(d, d)) for _ in range(8)]
+        m = np.linalg.multi_dot(js[::-1])
+        assert np.allclose(np.sort_complex(product_multipliers(js)),
+                           np.sort_complex(np.linalg.eigvals(m)), rtol=1e-8, atol=1e-12)
+    a = np.array([[2.5, 1.0], [0.3, 0.1]])
+    lam = np.linalg.eigvals(a)
+    mu = product_multipliers([a] * 50)
+    assert mu[0].real == pytest.approx(max(lam) ** 50, rel=1e-9)
+    assert mu[1].real == pytest.approx(min(lam) ** 50, rel=1e-6)
+    assert np.prod(mu).real == pytest.approx(np.linalg.det(a) ** 50, rel=1e-6)
+
+
 # --- bad input and the CLI ---
 
 @pytest.mark.parametrize('args,name', [
@@ -311,6 +469,70 @@ def test_cli_end_to_end(tmp_path, capsys):
     # the Rerun hook
     x, y, st = branch_series([{k: float(v) for k, v in r.items()} for r in rows])
     assert len(x) == len(rows) and st.dtype == bool and y[0] > 0
+
+
+def _rrd_instances(path):
+    """entity -> (static rows, instances of its positions/strips/scalars) of an .rrd."""
+    from rerun.chunk import RrdReader
+    out = {}
+    for chunk in RrdReader(path).stream().to_chunks():
+        rb = chunk.to_record_batch()
+        n = 0
+        for name in rb.schema.names:
+            if name.endswith(('Points2D:positions', 'LineStrips2D:strips')):
+                n += sum(len(x) for x in rb.column(name).to_pylist() if x is not None)
+            elif name.endswith('Scalars:scalars'):
+                n += chunk.num_rows
+        if n:
+            out[chunk.entity_path] = out.get(chunk.entity_path, 0) + n
+    return out
+
+
+def test_cli_rrd_logs_the_branch_with_stability_beside_a_sweep(tmp_path, capsys):
+    """--rrd: read back with rerun's RrdReader. The stable and unstable points together are
+    the CSV's rows, each special point of the JSON is there with its label, and so is every
+    sweep point; the blueprint is in the file."""
+    import csv as _csv
+    from rerun.chunk import RrdReader
+    from gear_rig_sim.sweep.results import CSV_COLUMNS
+    sweep = tmp_path / 'sweep.csv'
+    pts = [('up', f, 3e-7) for f in (2150.0, 2200.0, 2250.0)] + [('down', 2300.0, 9e-7),
+                                                                  ('down', 2200.0, 1e-6)]
+    with open(sweep, 'w', newline='') as fh:
+        w = _csv.DictWriter(fh, fieldnames=CSV_COLUMNS, restval='0')
+        w.writeheader()
+        for i, (d, f, o) in enumerate(pts):
+            w.writerow({'direction': d, 'point': i, 'mesh_frequency_hz': f, 'odte_m': o,
+                        'status': 'ok'})
+    out, rrd = tmp_path / 'b.csv', tmp_path / 'b.rrd'
+    assert cli_main(['--f-start', '2150', '--f-stop', '2300', '--out', str(out),
+                     '--sweep-csv', str(sweep), '--rrd', str(rrd)]) == 0
+    assert 'Rerun recording' in capsys.readouterr().err
+    rows = read_csv_rows(out)
+    doc = json.loads(out.with_suffix('.json').read_text())
+    got = _rrd_instances(rrd)
+    n_st = sum(r['stable'] == '1' for r in rows)
+    assert n_st and n_st < len(rows)
+    assert got['/branch/plot/b0/points_stable'] == n_st
+    assert got['/branch/plot/b0/points_unstable'] == len(rows) - n_st
+    assert got['/branch/plot/b0/stable'] >= 1 and got['/branch/plot/b0/unstable'] >= 1
+    assert got['/branch/plot/special'] == len(doc['special_points']) > 0
+    assert got['/branch/plot/sweep_up'] == 3 and got['/branch/plot/sweep_down'] == 2
+    assert got['/branch/series/odte/b0'] == got['/branch/series/max_abs_multiplier/b0'] \
+        == len(rows)
+    reader = RrdReader(rrd)
+    assert reader.blueprints(), 'no blueprint in the .rrd'
+    labels = []
+    for chunk in reader.stream().to_chunks():
+        if chunk.entity_path == '/branch/plot/special':
+            labels += chunk.to_record_batch().column('Points2D:labels').to_pylist()[0]
+    assert any(lab.startswith('fold') for lab in labels)
+    # bad --rrd: exit 2, one line, nothing written
+    bad = tmp_path / 'bad'
+    bad.mkdir()
+    assert cli_main(['--out', str(bad / 'x.csv'), '--rrd', str(bad / 'x.txt')]) == 2
+    assert capsys.readouterr().err.startswith('continuation: error: rrd: ')
+    assert list(bad.iterdir()) == []
 
 
 def read_csv_rows(path):
