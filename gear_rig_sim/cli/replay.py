@@ -2,51 +2,60 @@
 
     ros2 run gear_rig_sim replay <bag> [-o out.rrd] [--connect [URL] | --spawn] [--sweep-csv F]
 
-The recording has one timeline, ``sim_time`` (a duration: the bag's log time, which is sim
-time), plus ``mesh_frequency_hz`` (a sequence, the ODTE points only; select it in the time
-panel to see ODTE against mesh frequency as a regular plot). Entities:
+What is logged, and how, is :mod:`gear_rig_sim.viz.rerun_map` (entities, timeline ``sim_time``,
+blueprint), the same mapping ``live_view`` uses on the running rig. This module reads the bag:
+JointState and ``dte_batch`` straight from their CDR bytes (:mod:`gear_rig_sim.common.cdr`), a
+recorded ``/parameter_events`` with mcap-ros2-support. Nothing here imports rclpy.
 
-``/dte/dte``               DTE of every integration step from ``dte_batch`` [m]: full rate unless
-                           the bag holds more than ``--max-dte-points`` samples, then every k-th
-                           sample (the replay prints k; ``--max-dte-points 0`` forces full rate)
-``/dte/backlash_pos|neg`` +b and -b, the half backlash, from the batch header
-``/dte/mesh_state``        DTE as the sim published it on ``mesh_state`` (tick rate)
-``/clutch/engaged/<name>`` 1 engaged / 0 disengaged, from ``clutch_engaged``
-``/clutch/disengaged_fraction/<in|out>``  share of each tick's steps disengaged (dte_batch)
-``/angles/<joint>``        the four vibration angles of ``joint_states`` [rad]
-``/mesh_frequency``        from the dte_batch header [Hz]
-``/sweep/odte/<up|down>``  ODTE per sweep point [m] (``/sweep/odte`` topic, or ``--sweep-csv``)
-``/sweep/plot/...``        ODTE against mesh frequency, up and down branches, as a 2D picture
-``/gears/...``             the two gears turning (nominal rotation + vibration) and the mesh
-                           state at the pitch point: green drive-side contact, amber in the
-                           backlash gap, red back-side contact
-
-Nothing here imports rclpy: messages are decoded with mcap-ros2-support, ``dte_batch`` straight
-from its bytes with numpy.
+Exit codes: 0 done; 2 bad input, with one line naming it: a missing bag, a damaged bag (a
+recorder that was killed: run ``recover`` on it first), a missing or unreadable ``--sweep-csv``,
+an output that cannot be written, a bad option value.
 """
 from __future__ import annotations
 
 import argparse
 import csv
-import math
+import struct
 import sys
+import zlib
 from pathlib import Path
 
 import numpy as np
 
 from ..bag.layout import BagError, mcap_files
 from ..common import interface as I
-from ..common.cdr import float64_multiarray_values
+from ..common.cdr import float64_multiarray_values, joint_state_fields
+from ..viz.rerun_map import (APP_ID, RigMap, Streams, blueprint, odte_row, parameter_changes,
+                             stride_for)
 
-APP_ID = 'gear_rig_sim'
-TIMELINE = 'sim_time'
-FREQ_TIMELINE = 'mesh_frequency_hz'
-UP_COLOR = (230, 90, 40)
-DOWN_COLOR = (40, 120, 230)
-CONTACT_COLORS = {'contact': (60, 180, 75), 'gap': (245, 165, 35), 'back-side': (220, 40, 40)}
-JOINT_COLORS = {'driver': (120, 120, 120), 'gear1': (230, 90, 40), 'gear2': (40, 120, 230),
-                'load': (60, 160, 60)}
 MAX_FRAMES = 5000
+EXIT_BAD_INPUT = 2
+
+
+def _damage_errors() -> tuple:
+    """What the MCAP reader raises on a file cut short or corrupt."""
+    from mcap.exceptions import McapError
+    errors = [McapError, EOFError, struct.error, zlib.error, ValueError, KeyError, IndexError]
+    try:
+        import zstandard
+        errors.append(zstandard.ZstdError)
+    except ImportError:
+        pass
+    try:
+        import lz4.frame  # noqa: F401  (lz4 raises RuntimeError on a bad frame)
+        errors.append(RuntimeError)
+    except ImportError:
+        pass
+    return tuple(errors)
+
+
+class DamagedBag(Exception):
+    """A file of the bag cannot be read to its end."""
+
+    def __init__(self, path, exc):
+        super().__init__(f'{path}: cannot be read ({type(exc).__name__}: '
+                         f'{" ".join(str(exc).split())[:160]})')
+        self.path = path
 
 
 # ------------------------------------------------------------------------------- reading
@@ -54,7 +63,6 @@ class BagData:
     """Everything the replay shows, gathered from one pass over the bag."""
 
     def __init__(self):
-        self.dte_t = []           # per batch: sample times [s] (numpy)
         self.dte_v = []           # per batch: samples [m]
         self.batch_t = []         # per batch: time of last sample [s]
         self.batch_header = []    # per batch: header values
@@ -62,6 +70,7 @@ class BagData:
         self.joints = []          # (t, [names], [positions])
         self.engaged = []         # (t, [names], [positions])
         self.odte = []            # (t, direction, fm, odte)
+        self.parameters = []      # (t, [(name, value)]) of the sim node
         self.topics = {}
 
     @property
@@ -73,8 +82,10 @@ def _ns_to_s(ns: int) -> float:
     return ns * 1e-9
 
 
-def read_bag(path, dte_topic=f'/{I.DTE_BATCH}', ns='') -> BagData:
-    """One pass over the bag (a bag directory or a single .mcap) in log-time order."""
+def read_bag(path, dte_topic=f'/{I.DTE_BATCH}', ns='', sim_node='sim_node') -> BagData:
+    """One pass over the bag (a bag directory or a single .mcap) in log-time order.
+
+    Raises :class:`DamagedBag` naming the file that cannot be read to its end."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     path = Path(path)
@@ -83,51 +94,68 @@ def read_bag(path, dte_topic=f'/{I.DTE_BATCH}', ns='') -> BagData:
         raise BagError(f'{path}: no .mcap files')
     js, ms, ce = (f'{ns}/{I.JOINT_STATES}', f'{ns}/{I.MESH_STATE}', f'{ns}/{I.CLUTCH_ENGAGED}')
     odte_topic = f'/{I.SWEEP_ODTE}'
-    wanted = {dte_topic, js, ms, ce, odte_topic}
+    events_topic = '/parameter_events'
+    node_fqn = f'{ns}/{sim_node}'
+    wanted = {dte_topic, js, ms, ce, odte_topic, events_topic}
     out = BagData()
     decoders = DecoderFactory()
     cache = {}
+    damaged = _damage_errors()
     for f in files:
-        with open(f, 'rb') as fh:
-            reader = make_reader(fh)
-            for schema, channel, message in reader.iter_messages(log_time_order=True):
-                out.topics[channel.topic] = out.topics.get(channel.topic, 0) + 1
-                topic = channel.topic
-                if topic not in wanted:
-                    continue
-                t = _ns_to_s(message.log_time)
-                if topic == dte_topic:
-                    try:
-                        offset, values = float64_multiarray_values(message.data)
-                    except (ValueError, IndexError):
-                        continue
-                    head = np.array(values[:I.DTE_HEADER_SIZE])
-                    samples = np.array(values[max(offset, I.DTE_HEADER_SIZE):])
-                    n = samples.size
-                    t0 = head[I.H_FIRST_TIME]
-                    out.dte_t.append(t0 + head[I.H_DT] * np.arange(n))
-                    out.dte_v.append(samples)
-                    out.batch_t.append(t0 + head[I.H_DT] * max(n - 1, 0))
-                    out.batch_header.append(head)
-                    continue
-                decode = cache.get(schema.id)
-                if decode is None:
-                    decode = cache[schema.id] = decoders.decoder_for(channel.message_encoding,
-                                                                     schema)
-                msg = decode(message.data)
-                stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-                if topic == js:
-                    out.joints.append((stamp, list(msg.name), list(msg.position)))
-                elif topic == ms:
-                    if msg.position:
-                        out.mesh.append((stamp, msg.position[0],
-                                         msg.effort[0] if msg.effort else 0.0))
-                elif topic == ce:
-                    out.engaged.append((stamp, list(msg.name), list(msg.position)))
-                elif topic == odte_topic and msg.name and msg.position and msg.velocity:
-                    direction = 'down' if 'down' in msg.name[0] else 'up'
-                    out.odte.append((stamp, direction, msg.velocity[0], msg.position[0]))
+        try:
+            with open(f, 'rb') as fh:
+                reader = make_reader(fh)
+                for schema, channel, message in reader.iter_messages(log_time_order=True):
+                    _take(out, schema, channel, message, wanted, dte_topic, js, ms, ce,
+                          odte_topic, events_topic, node_fqn, decoders, cache)
+        except damaged as exc:
+            raise DamagedBag(f, exc) from None
     return out
+
+
+def _take(out, schema, channel, message, wanted, dte_topic, js, ms, ce, odte_topic,
+          events_topic, node_fqn, decoders, cache):
+    topic = channel.topic
+    out.topics[topic] = out.topics.get(topic, 0) + 1
+    if topic not in wanted:
+        return
+    if topic == dte_topic:
+        try:
+            offset, values = float64_multiarray_values(message.data)
+        except (ValueError, IndexError, struct.error):
+            return
+        head = np.array(values[:I.DTE_HEADER_SIZE])
+        if head.size < I.DTE_HEADER_SIZE:
+            return
+        samples = np.array(values[max(offset, I.DTE_HEADER_SIZE):])
+        out.dte_v.append(samples)
+        out.batch_t.append(head[I.H_FIRST_TIME] + head[I.H_DT] * max(samples.size - 1, 0))
+        out.batch_header.append(head)
+        return
+    if topic == events_topic:
+        decode = cache.get(schema.id)
+        if decode is None:
+            decode = cache[schema.id] = decoders.decoder_for(channel.message_encoding, schema)
+        changes = parameter_changes(decode(message.data), node_fqn)
+        if changes:
+            out.parameters.append((_ns_to_s(message.log_time), changes))
+        return
+    try:
+        stamp, names, position, velocity, _ = joint_state_fields(message.data)
+    except ValueError:
+        return
+    t = stamp * 1e-9
+    if topic == js:
+        out.joints.append((t, names, list(position)))
+    elif topic == ms:
+        if position.size:
+            out.mesh.append((t, float(position[0]), 0.0))
+    elif topic == ce:
+        out.engaged.append((t, names, list(position)))
+    elif topic == odte_topic:
+        row = odte_row(t, names, position, velocity)
+        if row is not None:
+            out.odte.append(row)
 
 
 def read_sweep_csv(path) -> list:
@@ -144,267 +172,55 @@ def read_sweep_csv(path) -> list:
 
 
 # ------------------------------------------------------------------------------- logging
-def sweep_geometry(rows):
-    """(x0, width, omax, scale) of the 2D ODTE picture: x = mesh frequency [kHz] from x0,
-    y = -ODTE * scale (2D views have y pointing down), about 3:2."""
-    f = np.array([r[2] for r in rows])
-    o = np.array([r[3] for r in rows])
-    fmin, fmax = float(f.min()), float(f.max())
-    omax = float(np.nanmax(o)) if np.isfinite(o).any() and np.nanmax(o) > 0 else 1.0
-    width = max(fmax - fmin, 1.0) / 1000.0
-    return fmin / 1000.0, width, omax, -(width / 1.5) / omax
-
-
-def blueprint(has_sweep: bool, has_gears: bool, sweep_rows=None, has_clutch: bool = True):
-    import rerun.blueprint as rrb
-    everything = rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
-                               end=rrb.TimeRangeBoundary.infinite())
-
-    def plot(origin, name):          # a time series over the whole run, not around the cursor
-        return rrb.TimeSeriesView(origin=origin, name=name,
-                                  axis_x=rrb.TimeAxis(view_range=everything))
-    left = [plot('/dte', 'DTE [m]')]
-    if has_clutch:                   # NC has no clutch, and an empty view says nothing
-        left.append(plot('/clutch', 'Clutch engagement'))
-    left.append(plot('/angles', 'Gear angles (vibration) [rad]'))
-    right = []
-    if has_sweep:
-        bounds = None
-        if sweep_rows:
-            x0, width, _, _ = sweep_geometry(sweep_rows)
-            h = width / 1.5
-            bounds = rrb.VisualBounds2D(x_range=[x0 - 0.25 * width, x0 + 1.1 * width],
-                                        y_range=[-1.15 * h, 0.2 * h])
-        right.append(rrb.Spatial2DView(origin='/sweep/plot', visual_bounds=bounds,
-                                       name='ODTE vs mesh frequency (up / down)'))
-        right.append(plot('/sweep/odte', 'ODTE per point [m]'))
-    if has_gears:
-        right.append(rrb.Spatial2DView(origin='/gears', name='Gears and mesh state'))
-    right.append(plot('/mesh_frequency', 'Mesh frequency [Hz]'))
-    return rrb.Blueprint(
-        rrb.Horizontal(rrb.Vertical(*left), rrb.Vertical(*right), column_shares=[3, 2]),
-        rrb.BlueprintPanel(state='collapsed'), rrb.SelectionPanel(state='collapsed'),
-        rrb.TimePanel(timeline=TIMELINE, state='collapsed'))
-
-
-def gear_outline(teeth: int, radius: float, depth: float) -> np.ndarray:
-    """A closed polyline of a spur gear (trapezoidal teeth), centred on the origin."""
-    pts = []
-    for k in range(teeth):
-        a0 = 2 * math.pi * k / teeth
-        step = 2 * math.pi / teeth
-        for frac, r in ((0.0, radius - depth), (0.15, radius - depth), (0.3, radius + depth),
-                        (0.55, radius + depth), (0.7, radius - depth)):
-            a = a0 + frac * step
-            pts.append((r * math.cos(a), r * math.sin(a)))
-    pts.append(pts[0])
-    return np.array(pts, dtype=np.float32)
-
-
-def decimation_for(total: int, max_points: int) -> int:
-    if max_points <= 0 or total <= max_points:
-        return 1
-    return int(math.ceil(total / max_points))
-
-
 def log_bag(rec, data: BagData, sweep_rows=None, max_dte_points=2_000_000, teeth=50,
-            log=print) -> dict:
-    """Log everything into the recording stream ``rec``; returns sample counts per entity."""
-    import rerun as rr
-    counts = {}
-
-    def series(entity, t, v, name, color=None, width=None, visible=None, points=False,
-               aggregation=None):
-        t = np.asarray(t, dtype=np.float64)
-        v = np.asarray(v, dtype=np.float64)
-        if t.size == 0:
-            return
-        if points:
-            style = rr.SeriesPoints(names=name, colors=color, marker_sizes=width,
-                                    visible_series=visible)
-        else:
-            style = rr.SeriesLines(names=name, colors=color, widths=width,
-                                   visible_series=visible, aggregation_policy=aggregation)
-        rec.log(entity, style, static=True)
-        rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=t)],
-                         columns=rr.Scalars.columns(scalars=v))
-        counts[entity] = counts.get(entity, 0) + int(t.size)
-
-    # --- DTE, full rate or decimated ---
-    total = data.dte_samples
-    k = decimation_for(total, max_dte_points)
-    if total:
-        t = np.concatenate(data.dte_t)[::k]
-        v = np.concatenate(data.dte_v)[::k]
-        # zoomed out, the viewer draws the min-max envelope of the samples it merges, so the
-        # oscillation stays visible instead of averaging away
-        series('dte/dte', t, v, 'DTE' if k == 1 else f'DTE (every {k}th step)', (0, 200, 220), 1.0,
-               aggregation='minmax')
-        counts['dte_decimation'] = k
-        log(f'DTE: {total} samples from {len(data.dte_v)} batches, '
-            + ('logged at full rate' if k == 1 else f'every {k}th logged ({t.size} points)'))
-        bt = np.array(data.batch_t)
-        heads = np.array(data.batch_header)
-        b = heads[:, I.H_HALF_BACKLASH]
-        series('dte/backlash_pos', bt, b, '+b', (150, 150, 150), 0.5)
-        # -b starts hidden (click it in the legend): it would squash the DTE to a flat line
-        series('dte/backlash_neg', bt, -b, '-b', (150, 150, 150), 0.5, visible=False)
-        series('mesh_frequency', bt, heads[:, I.H_MESH_FREQUENCY_END], 'mesh frequency',
-               (90, 90, 200))
-        n = np.array([len(x) for x in data.dte_v], dtype=float)
-        n[n == 0] = 1
-        for col, name in ((I.H_CLUTCH_IN_DISENGAGED, 'in'), (I.H_CLUTCH_OUT_DISENGAGED, 'out')):
-            if np.any(heads[:, col]):
-                series(f'clutch/disengaged_fraction/{name}', bt, heads[:, col] / n,
-                       f'clutch_{name} disengaged fraction')
+            log=print, node: str = '') -> dict:
+    """Log everything into the recording stream ``rec`` through the shared mapping
+    (:class:`gear_rig_sim.viz.rerun_map.RigMap`, the one ``live_view`` uses too); returns
+    sample counts per entity."""
+    m = RigMap(Streams(rec), teeth=teeth, node=node)
+    for t, changes in data.parameters:
+        m.parameter_event(t, changes)
+    # the angles first: the gear animation looks the vibration up by time
+    if data.joints:
+        m.joints(*zip(*data.joints))
+    if data.engaged:
+        m.engaged(*zip(*data.engaged))
     if data.mesh:
-        m = np.array([(t, d) for t, d, _ in data.mesh])
-        # points, not a line: at tick rate (or decimated in fast mode) the DTE is aliased
-        series('dte/mesh_state', m[:, 0], m[:, 1], 'DTE on mesh_state (tick rate)',
-               (200, 60, 160), 3.0, points=True)
-
-    # --- clutch engagement (step traces) ---
-    by_name = {}
-    for t, names, pos in data.engaged:
-        for name, p in zip(names, pos):
-            by_name.setdefault(name, []).append((t, p))
-    for name, rows in by_name.items():
-        a = np.array(rows)
-        series(f'clutch/engaged/{name}', a[:, 0], a[:, 1], f'{name} engaged')
-
-    # --- the four gear angles ---
-    by_joint = {}
-    for t, names, pos in data.joints:
-        for name, p in zip(names, pos):
-            by_joint.setdefault(name, []).append((t, p))
-    for name, rows in by_joint.items():
-        a = np.array(rows)
-        series(f'angles/{name}', a[:, 0], a[:, 1], f'{name} [rad]', JOINT_COLORS.get(name))
-
-    # --- ODTE against mesh frequency ---
+        m.mesh_state([t for t, _, _ in data.mesh], [d for _, d, _ in data.mesh])
+    total = data.dte_samples
+    k = stride_for(total, max_dte_points)
+    if data.batch_header:
+        logged = m.dte_batches(data.batch_header, data.dte_v, stride=k, max_frames=MAX_FRAMES)
+        m.counts['dte_decimation'] = k
+        what = 'logged at full rate' if k == 1 else f'every {k}th logged ({logged} points)'
+        m.note(data.batch_t[0], f'DTE: {total} samples from {len(data.dte_v)} batches, {what}')
+        log(f'DTE: {total} samples from {len(data.dte_v)} batches, {what}')
     rows = list(data.odte) or list(sweep_rows or [])
     if rows:
-        log_sweep(rec, rows, counts)
-
-    # --- the animated gears ---
-    if data.batch_header or data.joints:
-        log_gears(rec, data, teeth, counts)
+        m.odte(rows)
+    counts = dict(m.counts)
+    counts.pop('gears/frames', None)
+    if m.counts.get('gears/frames'):
+        counts['gears/frames'] = m.counts['gears/frames']
     return counts
 
 
-def log_sweep(rec, rows, counts):
-    import rerun as rr
-    for direction, color in (('up', UP_COLOR), ('down', DOWN_COLOR)):
-        pts = [(t, f, o) for t, d, f, o in rows if d == direction]
-        if not pts:
-            continue
-        a = np.array(pts)
-        entity = f'sweep/odte/{direction}'
-        rec.log(entity, rr.SeriesPoints(names=f'ODTE {direction}', colors=color,
-                                        marker_sizes=3.0), static=True)
-        rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=a[:, 0]),
-                                          rr.TimeColumn(FREQ_TIMELINE,
-                                                        sequence=np.round(a[:, 1]).astype(int))],
-                         columns=rr.Scalars.columns(scalars=a[:, 2]))
-        counts[entity] = len(pts)
-    # a picture: x = mesh frequency [kHz], y = -ODTE scaled so the plot is about 3:2 (2D views
-    # have y pointing down, so larger ODTE is drawn higher)
-    x0, width, omax, scale = sweep_geometry(rows)
-    fmin, fmax = x0 * 1000.0, (x0 + width) * 1000.0
-    grey = (120, 120, 120)
-    rec.log('sweep/plot/axes', rr.LineStrips2D(
-        [[[x0, 0.0], [x0 + width, 0.0]], [[x0, 0.0], [x0, omax * scale]]],
-        colors=grey, radii=width * 0.002), static=True)
-    ticks = np.linspace(fmin, fmax, 3)
-    rec.log('sweep/plot/x_ticks', rr.Points2D(
-        np.c_[ticks / 1000.0, np.zeros_like(ticks)], radii=width * 0.004,
-        labels=[f'{v:.0f} Hz' for v in ticks], colors=grey), static=True)
-    yt = np.linspace(0.0, omax, 3)[1:]
-    rec.log('sweep/plot/y_ticks', rr.Points2D(
-        np.c_[np.full_like(yt, x0), yt * scale], radii=width * 0.004,
-        labels=[f'ODTE {v * 1e6:.3g} um' for v in yt], colors=grey), static=True)
-    for direction, color in (('up', UP_COLOR), ('down', DOWN_COLOR)):
-        pts = sorted((r[2], r[3]) for r in rows if r[1] == direction and math.isfinite(r[3]))
-        if not pts:
-            continue
-        xy = np.array([(fx / 1000.0, oy * scale) for fx, oy in pts])
-        rec.log(f'sweep/plot/{direction}', rr.LineStrips2D([xy], colors=color,
-                                                            radii=width * 0.002,
-                                                            labels=[f'{direction} sweep']),
-                static=True)
-        rec.log(f'sweep/plot/{direction}_points', rr.Points2D(xy, colors=color,
-                                                              radii=width * 0.004), static=True)
-        counts[f'sweep/plot/{direction}'] = len(pts)
-
-
-def log_gears(rec, data: BagData, teeth: int, counts):
-    """Two equal gears (the paper's Table 1) meshing at the origin's right; angle = nominal
-    rotation (the mesh phase integrated from the batch headers) + the published vibration."""
-    import rerun as rr
-    radius, depth = 1.0, 0.06
-    outline = gear_outline(teeth, radius, depth)
-    rec.log('gears/gear1', rr.LineStrips2D([outline], colors=JOINT_COLORS['gear1'], radii=0.01),
-            static=True)
-    rec.log('gears/gear2', rr.LineStrips2D([outline], colors=JOINT_COLORS['gear2'], radii=0.01),
-            static=True)
-    rec.log('gears/gear1/mark', rr.LineStrips2D([[[0, 0], [radius * 0.8, 0]]],
-                                                colors=JOINT_COLORS['gear1'], radii=0.02),
-            static=True)
-    rec.log('gears/gear2/mark', rr.LineStrips2D([[[0, 0], [radius * 0.8, 0]]],
-                                                colors=JOINT_COLORS['gear2'], radii=0.02),
-            static=True)
-    # nominal mesh phase [cycles] at every batch end, integrated with the trapezoid rule
-    heads = np.array(data.batch_header) if data.batch_header else np.zeros((0, I.DTE_HEADER_SIZE))
-    bt = np.array(data.batch_t)
-    if heads.size:
-        n = np.array([len(x) for x in data.dte_v], dtype=float)
-        cycles = np.cumsum(0.5 * (heads[:, I.H_MESH_FREQUENCY] + heads[:, I.H_MESH_FREQUENCY_END])
-                           * n * heads[:, I.H_DT])
-        b = heads[:, I.H_HALF_BACKLASH]
-        last_dte = np.array([v[-1] if len(v) else 0.0 for v in data.dte_v])
-    else:
-        cycles = b = last_dte = np.zeros(0)
-    joint_t = np.array([t for t, _, _ in data.joints]) if data.joints else np.zeros(0)
-
-    def vib(name, t):
-        if joint_t.size == 0:
-            return 0.0
-        i = int(np.searchsorted(joint_t, t + 1e-12, side='right')) - 1
-        if i < 0:
-            return 0.0
-        names, pos = data.joints[i][1], data.joints[i][2]
-        return pos[names.index(name)] if name in names else 0.0
-
-    frames = bt if bt.size else joint_t
-    step = max(1, int(math.ceil(len(frames) / MAX_FRAMES)))
-    shown = 0
-    for i in range(0, len(frames), step):
-        t = float(frames[i])
-        rec.set_time(TIMELINE, duration=t)
-        nominal = 2 * math.pi * float(cycles[i]) / teeth if cycles.size else 0.0
-        a1 = nominal + vib('gear1', t)
-        # gear 2 turns the other way; half a tooth offset so the teeth interlock
-        a2 = -nominal - vib('gear2', t) + math.pi + math.pi / teeth
-        rec.log('gears/gear1', rr.Transform3D(
-            translation=[-radius * 1.0, 0.0, 0.0],
-            rotation=rr.RotationAxisAngle(axis=[0, 0, 1], radians=a1)))
-        rec.log('gears/gear2', rr.Transform3D(
-            translation=[radius * 1.0, 0.0, 0.0],
-            rotation=rr.RotationAxisAngle(axis=[0, 0, 1], radians=a2)))
-        if b.size:
-            x, half = float(last_dte[i]), float(b[i])
-            state = 'contact' if x > half else ('back-side' if x < -half else 'gap')
-            bar = 0.0 if half <= 0 else max(-2.0, min(2.0, x / half))
-            rec.log('gears/mesh', rr.Points2D([[0.0, 0.0]], radii=0.08,
-                                              colors=CONTACT_COLORS[state],
-                                              labels=[f'{state}  DTE {x * 1e6:+.2f} um']))
-            rec.log('gears/mesh/dte_bar', rr.LineStrips2D(
-                [[[0.0, -1.3], [0.0, -1.3 + 0.4 * bar]]], colors=CONTACT_COLORS[state], radii=0.04))
-        shown += 1
-    counts['gears/frames'] = shown
-
-
 # ------------------------------------------------------------------------------- main
+def _error(text: str) -> int:
+    print(f'replay: error: {text}', file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+def _check_writable(path: str) -> str | None:
+    """Why ``path`` cannot be written (None if it can): tried by creating it."""
+    try:
+        with open(path, 'ab'):
+            pass
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
+
+
 def main(args=None):
     parser = argparse.ArgumentParser(
         prog='replay', description='Replay a gear_rig_sim bag into Rerun (file, viewer or both).')
@@ -423,24 +239,49 @@ def main(args=None):
     parser.add_argument('--teeth', type=int, default=50, help='teeth per gear in the animation '
                         '(gear1_teeth; default %(default)s, Table 1)')
     parser.add_argument('--sim-namespace', default='', help='namespace of the recorded sim node')
+    parser.add_argument('--sim-node', default='sim_node', help='name of the recorded sim node '
+                        '(its /parameter_events, if recorded, become parameter events)')
     ns = parser.parse_args(args if args is not None else sys.argv[1:])
 
-    import rerun as rr
+    if ns.teeth < 1:
+        return _error(f'--teeth {ns.teeth}: needs at least 1 tooth per gear')
+    if ns.max_dte_points < 0:
+        return _error(f'--max-dte-points {ns.max_dte_points}: must be 0 (full rate) or more')
     bag_path = Path(ns.bag)
     if not bag_path.exists():
-        print(f'replay: {bag_path} does not exist', file=sys.stderr)
-        return 2
-    prefix = '/' + ns.sim_namespace.strip('/') if ns.sim_namespace.strip('/') else ''
-    try:
-        data = read_bag(bag_path, dte_topic=f'{prefix}/{I.DTE_BATCH}', ns=prefix)
-    except BagError as exc:
-        print(f'replay: {exc}', file=sys.stderr)
-        return 2
-    sweep_rows = read_sweep_csv(ns.sweep_csv) if ns.sweep_csv else None
+        return _error(f'{bag_path} does not exist')
+    sweep_rows = None
+    if ns.sweep_csv:
+        try:
+            sweep_rows = read_sweep_csv(ns.sweep_csv)
+        except (OSError, UnicodeDecodeError, csv.Error) as exc:
+            reason = getattr(exc, 'strerror', None) or str(exc)
+            return _error(f'--sweep-csv {ns.sweep_csv}: {reason}')
+        if not sweep_rows:
+            return _error(f'--sweep-csv {ns.sweep_csv}: no ODTE rows (needs the columns '
+                          'direction, mesh_frequency_hz, odte_m)')
     name = bag_path.stem if bag_path.is_file() else bag_path.name
     output = ns.output
     if output is None and not (ns.connect or ns.spawn):
         output = str((bag_path.parent if bag_path.is_file() else bag_path) / f'{name}.rrd')
+    if output:
+        existed = Path(output).exists()
+        why = _check_writable(output)
+        if why:
+            return _error(f'-o {output}: cannot write ({why})')
+        if not existed:
+            Path(output).unlink()
+    prefix = '/' + ns.sim_namespace.strip('/') if ns.sim_namespace.strip('/') else ''
+    try:
+        data = read_bag(bag_path, dte_topic=f'{prefix}/{I.DTE_BATCH}', ns=prefix,
+                        sim_node=ns.sim_node)
+    except DamagedBag as exc:
+        return _error(f'{exc}; the recording was probably cut short (a killed recorder): run '
+                      f'`recover {bag_path}` and replay again')
+    except BagError as exc:
+        return _error(str(exc))
+
+    import rerun as rr
     has_sweep = bool(data.odte or sweep_rows)
     heads = data.batch_header
     has_clutch = any(names for _, names, _ in data.engaged) or any(
@@ -460,7 +301,8 @@ def main(args=None):
     elif ns.connect:
         sinks.append(rr.GrpcSink(ns.connect))
     rec.set_sinks(*sinks, default_blueprint=bp)
-    counts = log_bag(rec, data, sweep_rows, ns.max_dte_points, ns.teeth)
+    counts = log_bag(rec, data, sweep_rows, ns.max_dte_points, ns.teeth,
+                     node=f'{prefix}/{ns.sim_node}')
     rec.flush()
     rec.disconnect()
     where = output or ns.connect or 'the spawned viewer'

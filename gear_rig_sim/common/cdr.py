@@ -104,3 +104,47 @@ def split_dte_batch(data):
     if offset < DTE_HEADER_SIZE or offset > values.size:
         raise ValueError(f'data_offset {offset} is not a dte_batch header')
     return values[:offset], values[offset:]
+
+
+def joint_state_fields(data):
+    """(stamp [ns], names, position, velocity, effort) of a serialized sensor_msgs/JointState.
+
+    The three arrays are read-only numpy float64 views into ``data`` (no copy). Raises
+    ValueError if the bytes are malformed or cut short.
+    """
+    import numpy as np
+    try:
+        e = _endian(data)
+        u32 = struct.Struct(e + 'I')
+        stamp = stamp_ns(data)
+        if stamp is None:
+            raise ValueError('shorter than a header stamp')
+        (slen,) = u32.unpack_from(data, 12)       # header.frame_id, NUL included
+        pos = _align(16 + slen, 4)
+        (count,) = u32.unpack_from(data, pos)
+        pos += 4
+        if count > 100_000:
+            raise ValueError('implausible name count')
+        names = []
+        for _ in range(count):
+            pos = _align(pos, 4)
+            (slen,) = u32.unpack_from(data, pos)
+            pos += 4
+            if slen == 0 or pos + slen > len(data):
+                raise ValueError('truncated name')
+            names.append(bytes(data[pos:pos + slen - 1]).decode('utf-8', 'replace'))
+            pos += slen
+        arrays = []
+        for _ in range(3):
+            pos = _align(pos, 4)
+            (n,) = u32.unpack_from(data, pos)
+            pos += 4
+            if n:
+                pos = _align(pos, 8)
+            if pos + 8 * n > len(data):
+                raise ValueError('truncated array')
+            arrays.append(np.frombuffer(data, dtype=np.dtype(e + 'f8'), count=n, offset=pos))
+            pos += 8 * n
+    except struct.error as exc:
+        raise ValueError(f'malformed JointState: {exc}') from None
+    return (stamp, names, *arrays)

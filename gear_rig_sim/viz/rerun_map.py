@@ -1,0 +1,607 @@
+"""The one mapping from the rig's messages to Rerun entities, and the one blueprint.
+
+``replay`` (a bag, after the fact) and ``live_view`` (the running rig) both log through
+:class:`RigMap`, so the live view and the replay of the same run have the same entities, styles
+and layout. Nothing here imports rclpy: it takes serialized CDR bytes (read with
+:mod:`gear_rig_sim.common.cdr`) or decoded values, and writes to :class:`Streams`, one or more
+``rerun.RecordingStream`` that receive the same calls.
+
+Timeline ``sim_time`` (a duration: sim time from 0), plus ``mesh_frequency_hz`` (a sequence,
+the ODTE points only). Entities:
+
+``/dte/dte``                  every integration step's DTE [m] (or every k-th, or the min and max
+                              of every k steps: ``/events/view`` says which)
+``/dte/backlash_pos|neg``     +b and -b from the dte_batch header
+``/dte/mesh_state``           DTE as published on ``mesh_state`` (tick rate)
+``/clutch/engaged/<name>``    1 engaged / 0 disengaged (``clutch_engaged``)
+``/clutch/disengaged_fraction/<in|out>``  share of each tick's steps disengaged (dte_batch)
+``/angles/<joint>``           the vibration angles of ``joint_states`` [rad]
+``/mesh_frequency``           from the dte_batch header [Hz]
+``/sweep/odte/<up|down>``     ODTE per sweep point [m]; ``/sweep/plot/...`` the 2D picture
+``/gears/...``                the two gears turning and the mesh state at the pitch point
+``/events/sim``               re-initialisations (a change of ``H_EPOCH``: reset or a
+                              clutch_config change) and parameter revisions; the DTE, angle and
+                              clutch series are cleared there, so a curve breaks instead of
+                              joining two states
+``/events/parameters``        every accepted parameter change: name, old, new
+``/events/view``              what the view does to the data (DTE decimation, lost batches)
+``/parameters``               the sim's parameters in force, a markdown table
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..common import interface as I
+from ..common.cdr import joint_state_fields, split_dte_batch
+
+APP_ID = 'gear_rig_sim'
+TIMELINE = 'sim_time'
+FREQ_TIMELINE = 'mesh_frequency_hz'
+UP_COLOR = (230, 90, 40)
+DOWN_COLOR = (40, 120, 230)
+CONTACT_COLORS = {'contact': (60, 180, 75), 'gap': (245, 165, 35), 'back-side': (220, 40, 40)}
+JOINT_COLORS = {'driver': (120, 120, 120), 'gear1': (230, 90, 40), 'gear2': (40, 120, 230),
+                'load': (60, 160, 60)}
+DTE_COLOR = (0, 200, 220)
+EVENTS = 'events'
+PARAMETERS = 'parameters'
+
+
+# ------------------------------------------------------------------------------- streams
+class Streams:
+    """The same calls to several recording streams (a file and a viewer, say).
+
+    Static logs and the blueprint are kept, so a stream added later (a viewer that came back)
+    gets them first and shows the styles and layout. Column data is built once and sent to
+    every stream.
+    """
+
+    def __init__(self, *recs):
+        self.recs = list(recs)
+        self._static: dict = {}
+        self._blueprint = None
+
+    def add(self, rec) -> None:
+        if self._blueprint is not None:
+            rec.send_blueprint(self._blueprint, make_active=True, make_default=True)
+        for (entity, _), archetypes in self._static.items():
+            rec.log(entity, *archetypes, static=True)
+        self.recs.append(rec)
+
+    def remove(self, rec) -> None:
+        if rec in self.recs:
+            self.recs.remove(rec)
+
+    def blueprint(self, bp) -> None:
+        self._blueprint = bp
+        for rec in self.recs:
+            rec.send_blueprint(bp, make_active=True, make_default=True)
+
+    def log(self, entity: str, *archetypes, static: bool = False) -> None:
+        if static:
+            key = (entity, tuple(type(a).__name__ for a in archetypes))
+            self._static[key] = archetypes
+        for rec in self.recs:
+            rec.log(entity, *archetypes, static=static)
+
+    def send_columns(self, entity: str, indexes, columns) -> None:
+        indexes, columns = list(indexes), list(columns)
+        for rec in self.recs:
+            rec.send_columns(entity, indexes=indexes, columns=columns)
+
+    def set_time(self, timeline: str, **kwargs) -> None:
+        for rec in self.recs:
+            rec.set_time(timeline, **kwargs)
+
+
+# ------------------------------------------------------------------------------- blueprint
+def sweep_geometry(rows):
+    """(x0, width, omax, scale) of the 2D ODTE picture: x = mesh frequency [kHz] from x0,
+    y = -ODTE * scale (2D views have y pointing down), about 3:2."""
+    f = np.array([r[2] for r in rows])
+    o = np.array([r[3] for r in rows])
+    fmin, fmax = float(f.min()), float(f.max())
+    omax = float(np.nanmax(o)) if np.isfinite(o).any() and np.nanmax(o) > 0 else 1.0
+    width = max(fmax - fmin, 1.0) / 1000.0
+    return fmin / 1000.0, width, omax, -(width / 1.5) / omax
+
+
+def blueprint(has_sweep: bool, has_gears: bool, sweep_rows=None, has_clutch: bool = True):
+    """The layout of replay and live_view: time series left, sweep, gears and text right."""
+    import rerun.blueprint as rrb
+    everything = rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
+                               end=rrb.TimeRangeBoundary.infinite())
+
+    def plot(origin, name):          # a time series over the whole run, not around the cursor
+        return rrb.TimeSeriesView(origin=origin, name=name,
+                                  axis_x=rrb.TimeAxis(view_range=everything))
+    left = [plot('/dte', 'DTE [m]')]
+    if has_clutch:                   # NC has no clutch, and an empty view says nothing
+        left.append(plot('/clutch', 'Clutch engagement'))
+    left.append(plot('/angles', 'Gear angles (vibration) [rad]'))
+    right = []
+    if has_sweep:
+        bounds = None
+        if sweep_rows:
+            x0, width, _, _ = sweep_geometry(sweep_rows)
+            h = width / 1.5
+            bounds = rrb.VisualBounds2D(x_range=[x0 - 0.25 * width, x0 + 1.1 * width],
+                                        y_range=[-1.15 * h, 0.2 * h])
+        right.append(rrb.Spatial2DView(origin='/sweep/plot', visual_bounds=bounds,
+                                       name='ODTE vs mesh frequency (up / down)'))
+        right.append(plot('/sweep/odte', 'ODTE per point [m]'))
+    if has_gears:
+        right.append(rrb.Spatial2DView(origin='/gears', name='Gears and mesh state'))
+    right.append(plot('/mesh_frequency', 'Mesh frequency [Hz]'))
+    right.append(rrb.Tabs(rrb.TextLogView(origin=f'/{EVENTS}', name='Events'),
+                          rrb.TextDocumentView(origin=f'/{PARAMETERS}', name='Parameters')))
+    return rrb.Blueprint(
+        rrb.Horizontal(rrb.Vertical(*left), rrb.Vertical(*right), column_shares=[3, 2]),
+        rrb.BlueprintPanel(state='collapsed'), rrb.SelectionPanel(state='collapsed'),
+        rrb.TimePanel(timeline=TIMELINE, state='collapsed'))
+
+
+def gear_outline(teeth: int, radius: float, depth: float) -> np.ndarray:
+    """A closed polyline of a spur gear (trapezoidal teeth), centred on the origin."""
+    pts = []
+    step = 2 * math.pi / teeth
+    for k in range(teeth):
+        a0 = step * k
+        for frac, r in ((0.0, radius - depth), (0.15, radius - depth), (0.3, radius + depth),
+                        (0.55, radius + depth), (0.7, radius - depth)):
+            a = a0 + frac * step
+            pts.append((r * math.cos(a), r * math.sin(a)))
+    pts.append(pts[0])
+    return np.array(pts, dtype=np.float32)
+
+
+# ------------------------------------------------------------------------------- decimation
+def stride_for(total: int, max_points: int) -> int:
+    """k so that every k-th of ``total`` samples is at most ``max_points`` (0: no limit)."""
+    if max_points <= 0 or total <= max_points:
+        return 1
+    return int(math.ceil(total / max_points))
+
+
+def minmax_bins(t: np.ndarray, v: np.ndarray, k: int):
+    """The min and the max of every k consecutive samples, each at its own time, in time order
+    (so peaks survive the decimation); k = 1 returns the input."""
+    if k <= 1 or v.size <= 2:
+        return t, v
+    nb = v.size // k
+    parts_t, parts_v = [], []
+    if nb:
+        block = v[:nb * k].reshape(nb, k)
+        base = np.arange(nb) * k
+        lo = base + np.argmin(block, axis=1)
+        hi = base + np.argmax(block, axis=1)
+        idx = np.sort(np.stack([lo, hi], axis=1), axis=1).ravel()
+        parts_t.append(t[idx])
+        parts_v.append(v[idx])
+    if v.size > nb * k:                     # the rest, one more bin
+        rest = v[nb * k:]
+        idx = np.sort(np.array([np.argmin(rest), np.argmax(rest)])) + nb * k
+        parts_t.append(t[idx])
+        parts_v.append(v[idx])
+    return np.concatenate(parts_t), np.concatenate(parts_v)
+
+
+def format_value(v) -> str:
+    if isinstance(v, float):
+        return f'{v:.6g}'
+    if isinstance(v, str):
+        return repr(v)
+    return str(v)
+
+
+# ------------------------------------------------------------------------------- the map
+class RigMap:
+    """Logs the rig's messages into ``streams``; call in sim-time order per topic.
+
+    State carried between calls (so it works for one big call from a bag and for many small
+    calls from the live rig): the nominal gear phase, the last epoch and revision, the recent
+    vibration angles, which series are styled, the sweep points, the parameter table.
+    """
+
+    def __init__(self, streams: Streams, teeth: int = 50, node: str = ''):
+        import rerun as rr
+        self.rr = rr
+        self.out = streams
+        self.teeth = max(1, int(teeth))
+        self.node = node
+        self.counts: dict[str, int] = {}
+        self._styled: set = set()
+        self._epoch = None
+        self._revision = None
+        self._sequence = None
+        self._cycles = 0.0
+        self._clutch_cols: set = set()
+        self._joint_t = np.zeros(0)
+        self._joint_v = np.zeros((0, 2))
+        self._odte: list = []
+        self.params: dict = {}
+        self._reinit_reason = None
+        self.last_time = 0.0
+        self.lost_batches = 0
+        self.has_clutch = False
+        self.has_sweep = False
+        self.has_gears = False
+
+    # --- helpers ---
+    def _count(self, entity, n):
+        self.counts[entity] = self.counts.get(entity, 0) + int(n)
+
+    def _style(self, entity, style):
+        if entity not in self._styled:
+            self._styled.add(entity)
+            self.out.log(entity, style, static=True)
+
+    def series(self, entity, t, v, name, color=None, width=None, visible=None, points=False,
+               aggregation=None, extra_index=None):
+        rr = self.rr
+        t = np.asarray(t, dtype=np.float64)
+        v = np.asarray(v, dtype=np.float64)
+        if t.size == 0:
+            return
+        if points:
+            style = rr.SeriesPoints(names=name, colors=color, marker_sizes=width,
+                                    visible_series=visible)
+        else:
+            style = rr.SeriesLines(names=name, colors=color, widths=width,
+                                   visible_series=visible, aggregation_policy=aggregation)
+        self._style(entity, style)
+        indexes = [rr.TimeColumn(TIMELINE, duration=t)]
+        if extra_index is not None:
+            indexes.append(extra_index)
+        self.out.send_columns(entity, indexes=indexes, columns=rr.Scalars.columns(scalars=v))
+        self._count(entity, t.size)
+        self.last_time = max(self.last_time, float(t[-1]))
+
+    def text(self, entity, t, text, level='INFO'):
+        self.out.set_time(TIMELINE, duration=float(t))
+        self.out.log(f'{EVENTS}/{entity}', self.rr.TextLog(text, level=level))
+        self._count(f'{EVENTS}/{entity}', 1)
+
+    def _break(self, t, entities):
+        """A hole in the series at ``t`` (Rerun's plots draw a Clear as a gap)."""
+        self.out.set_time(TIMELINE, duration=float(t))
+        clear = self.rr.Clear(recursive=False)
+        for e in entities:
+            if e in self._styled:
+                self.out.log(e, clear)
+
+    # --- DTE batches ---
+    def dte_batch_bytes(self, raws, **kwargs):
+        """:meth:`dte_batches` from serialized dte_batch messages (malformed ones skipped)."""
+        heads, samples = [], []
+        for raw in raws:
+            try:
+                h, s = split_dte_batch(raw)
+            except (ValueError, IndexError):
+                continue
+            if h.size >= I.DTE_HEADER_SIZE:
+                heads.append(h[:I.DTE_HEADER_SIZE])
+                samples.append(s)
+        return self.dte_batches(heads, samples, **kwargs)
+
+    def dte_batches(self, heads, samples, stride: int = 1, minmax: int = 1,
+                    max_frames: int | None = None) -> int:
+        """DTE, backlash, mesh frequency, clutch fractions, events and gear frames of a run of
+        batches. ``stride`` logs every k-th sample, ``minmax`` the min and max of every k
+        samples; ``max_frames`` thins the gear animation (None: one frame per batch).
+        Returns the DTE points logged."""
+        if not heads:
+            return 0
+        heads = np.asarray(heads, dtype=np.float64).reshape(-1, I.DTE_HEADER_SIZE)
+        n = np.array([len(s) for s in samples], dtype=float)
+        dt = heads[:, I.H_DT]
+        t0 = heads[:, I.H_FIRST_TIME]
+        bt = t0 + dt * np.maximum(n - 1, 0)
+        self._events(heads, t0, bt)
+        t = np.concatenate([t0[i] + dt[i] * np.arange(len(s)) for i, s in enumerate(samples)])
+        v = np.concatenate([np.asarray(s, dtype=np.float64) for s in samples])
+        if stride > 1:
+            t, v = t[::stride], v[::stride]
+            name = f'DTE (every {stride}th step)'
+        elif minmax > 1:
+            t, v = minmax_bins(t, v, minmax)
+            name = 'DTE'
+        else:
+            name = 'DTE'
+        # zoomed out, the viewer draws the min-max envelope of the samples it merges, so the
+        # oscillation stays visible instead of averaging away
+        self.series('dte/dte', t, v, name, DTE_COLOR, 1.0, aggregation='minmax')
+        b = heads[:, I.H_HALF_BACKLASH]
+        self.series('dte/backlash_pos', bt, b, '+b', (150, 150, 150), 0.5)
+        # -b starts hidden (click it in the legend): it would squash the DTE to a flat line
+        self.series('dte/backlash_neg', bt, -b, '-b', (150, 150, 150), 0.5, visible=False)
+        self.series('mesh_frequency', bt, heads[:, I.H_MESH_FREQUENCY_END], 'mesh frequency',
+                    (90, 90, 200))
+        nn = np.where(n == 0, 1.0, n)
+        for col, cname in ((I.H_CLUTCH_IN_DISENGAGED, 'in'), (I.H_CLUTCH_OUT_DISENGAGED, 'out')):
+            if cname in self._clutch_cols or np.any(heads[:, col]):
+                self._clutch_cols.add(cname)
+                self.has_clutch = True
+                self.series(f'clutch/disengaged_fraction/{cname}', bt, heads[:, col] / nn,
+                            f'clutch_{cname} disengaged fraction')
+        last = np.array([s[-1] if len(s) else h[I.H_DTE_BEFORE]
+                         for s, h in zip(samples, heads)])
+        self._gears(heads, n, bt, last, max_frames)
+        return int(t.size)
+
+    def _events(self, heads, t0, bt):
+        seq = heads[:, I.H_SEQUENCE]
+        epoch = heads[:, I.H_EPOCH]
+        rev = heads[:, I.H_REVISION]
+        prev_seq = np.concatenate([[self._sequence if self._sequence is not None else seq[0] - 1],
+                                   seq[:-1]])
+        gaps = seq - prev_seq - 1
+        for i in np.nonzero(gaps > 0)[0]:
+            self.lost_batches += int(gaps[i])
+            self.text('view', t0[i], f'{int(gaps[i])} dte_batch messages lost before tick '
+                      f'{int(seq[i])} (not received)', 'WARN')
+        prev_epoch = np.concatenate([[self._epoch if self._epoch is not None else epoch[0]],
+                                     epoch[:-1]])
+        for i in np.nonzero(epoch != prev_epoch)[0]:
+            at = t0[i] - 0.5 * heads[i, I.H_DT]
+            self._break(at, ['dte/dte', 'dte/mesh_state']
+                        + [f'angles/{j}' for j in I.JOINT_NAMES]
+                        + [e for e in self._styled if e.startswith('clutch/')])
+            reason = self._reinit_reason or 'reset or clutch_config change'
+            self._reinit_reason = None
+            self.text('sim', at, f're-initialised to static equilibrium ({reason}): epoch '
+                      f'{int(epoch[i])} from tick {int(seq[i])}', 'WARN')
+        prev_rev = np.concatenate([[self._revision if self._revision is not None else rev[0]],
+                                   rev[:-1]])
+        for i in np.nonzero(rev != prev_rev)[0]:
+            self.text('sim', t0[i], f'parameter revision {int(rev[i])} in effect from tick '
+                      f'{int(seq[i])}')
+        self._sequence, self._epoch, self._revision = seq[-1], epoch[-1], rev[-1]
+
+    # --- state topics ---
+    def _by_name(self, prefix, stamps, names, values, label, colors=None):
+        by = {}
+        for t, nm, vals in zip(stamps, names, values):
+            for name, x in zip(nm, vals):
+                by.setdefault(name, ([], []))
+                by[name][0].append(t)
+                by[name][1].append(x)
+        for name, (t, x) in by.items():
+            self.series(f'{prefix}/{name}', t, x, label.format(name),
+                        (colors or {}).get(name))
+        return by
+
+    def joints(self, stamps, names, positions):
+        """``joint_states``: stamps [s], per message the names and positions."""
+        by = self._by_name('angles', stamps, names, positions, '{} [rad]', JOINT_COLORS)
+        if 'gear1' in by or 'gear2' in by:
+            t = np.asarray(by.get('gear1', by.get('gear2'))[0], dtype=float)
+            g1 = by.get('gear1', ([], [0.0] * t.size))[1]
+            g2 = by.get('gear2', ([], [0.0] * t.size))[1]
+            self._joint_t = np.concatenate([self._joint_t, t])[-20000:]
+            self._joint_v = np.concatenate([self._joint_v, np.c_[g1, g2]])[-20000:]
+
+    def engaged(self, stamps, names, positions):
+        """``clutch_engaged``: 1 engaged / 0 disengaged per clutch."""
+        by = self._by_name('clutch/engaged', stamps, names, positions, '{} engaged')
+        if by:
+            self.has_clutch = True
+
+    def mesh_state(self, stamps, dte):
+        # points, not a line: at tick rate (or decimated in fast mode) the DTE is aliased
+        self.series('dte/mesh_state', stamps, dte, 'DTE on mesh_state (tick rate)',
+                    (200, 60, 160), 3.0, points=True)
+
+    def joint_state_bytes(self, kind: str, raws):
+        """``joint_states``, ``mesh_state`` or ``clutch_engaged`` from serialized messages."""
+        stamps, names, pos = [], [], []
+        for raw in raws:
+            try:
+                st, nm, p, _, _ = joint_state_fields(raw)
+            except ValueError:
+                continue
+            stamps.append(st * 1e-9)
+            names.append(nm)
+            pos.append(p)
+        if not stamps:
+            return
+        if kind == I.JOINT_STATES:
+            self.joints(stamps, names, pos)
+        elif kind == I.CLUTCH_ENGAGED:
+            self.engaged(stamps, names, pos)
+        elif kind == I.MESH_STATE:
+            keep = [i for i, p in enumerate(pos) if len(p)]
+            self.mesh_state([stamps[i] for i in keep], [pos[i][0] for i in keep])
+
+    # --- sweep ---
+    def odte(self, rows) -> None:
+        """New ODTE points (t, direction, fm, odte): the series, and the picture redrawn."""
+        rr = self.rr
+        rows = [r for r in rows]
+        if not rows:
+            return
+        self.has_sweep = True
+        self._odte.extend(rows)
+        for direction, color in (('up', UP_COLOR), ('down', DOWN_COLOR)):
+            pts = [(t, f, o) for t, d, f, o in rows if d == direction]
+            if not pts:
+                continue
+            a = np.array(pts)
+            self.series(f'sweep/odte/{direction}', a[:, 0], a[:, 2], f'ODTE {direction}',
+                        color, 3.0, points=True,
+                        extra_index=rr.TimeColumn(FREQ_TIMELINE,
+                                                  sequence=np.round(a[:, 1]).astype(int)))
+        self._sweep_picture()
+
+    def sweep_csv_rows(self):
+        return list(self._odte)
+
+    def _sweep_picture(self):
+        # a picture: x = mesh frequency [kHz], y = -ODTE scaled so the plot is about 3:2 (2D
+        # views have y pointing down, so larger ODTE is drawn higher)
+        rr = self.rr
+        rows = self._odte
+        x0, width, omax, scale = sweep_geometry(rows)
+        fmin, fmax = x0 * 1000.0, (x0 + width) * 1000.0
+        grey = (120, 120, 120)
+        self.out.log('sweep/plot/axes', rr.LineStrips2D(
+            [[[x0, 0.0], [x0 + width, 0.0]], [[x0, 0.0], [x0, omax * scale]]],
+            colors=grey, radii=width * 0.002), static=True)
+        ticks = np.linspace(fmin, fmax, 3)
+        self.out.log('sweep/plot/x_ticks', rr.Points2D(
+            np.c_[ticks / 1000.0, np.zeros_like(ticks)], radii=width * 0.004,
+            labels=[f'{v:.0f} Hz' for v in ticks], colors=grey), static=True)
+        yt = np.linspace(0.0, omax, 3)[1:]
+        self.out.log('sweep/plot/y_ticks', rr.Points2D(
+            np.c_[np.full_like(yt, x0), yt * scale], radii=width * 0.004,
+            labels=[f'ODTE {v * 1e6:.3g} um' for v in yt], colors=grey), static=True)
+        for direction, color in (('up', UP_COLOR), ('down', DOWN_COLOR)):
+            pts = sorted((r[2], r[3]) for r in rows if r[1] == direction and math.isfinite(r[3]))
+            if not pts:
+                continue
+            xy = np.array([(fx / 1000.0, oy * scale) for fx, oy in pts])
+            self.out.log(f'sweep/plot/{direction}', rr.LineStrips2D(
+                [xy], colors=color, radii=width * 0.002, labels=[f'{direction} sweep']),
+                static=True)
+            self.out.log(f'sweep/plot/{direction}_points', rr.Points2D(
+                xy, colors=color, radii=width * 0.004), static=True)
+            self.counts[f'sweep/plot/{direction}'] = len(pts)
+
+    # --- gears ---
+    def _vib(self, t):
+        if self._joint_t.size == 0:
+            return 0.0, 0.0
+        i = int(np.searchsorted(self._joint_t, t + 1e-12, side='right')) - 1
+        if i < 0:
+            return 0.0, 0.0
+        return float(self._joint_v[i, 0]), float(self._joint_v[i, 1])
+
+    def _gears(self, heads, n, bt, last_dte, max_frames):
+        """Two equal gears (the paper's Table 1) meshing at the origin; angle = nominal rotation
+        (the mesh phase integrated from the batch headers) + the published vibration."""
+        rr = self.rr
+        radius = 1.0
+        if 'gears/gear1' not in self._styled:
+            self._styled.add('gears/gear1')
+            self.has_gears = True
+            outline = gear_outline(self.teeth, radius, 0.06)
+            for g in ('gear1', 'gear2'):
+                self.out.log(f'gears/{g}', rr.LineStrips2D([outline], colors=JOINT_COLORS[g],
+                                                           radii=0.01), static=True)
+                self.out.log(f'gears/{g}/mark', rr.LineStrips2D(
+                    [[[0, 0], [radius * 0.8, 0]]], colors=JOINT_COLORS[g], radii=0.02),
+                    static=True)
+        # nominal mesh phase [cycles] at every batch end, integrated with the trapezoid rule
+        cycles = self._cycles + np.cumsum(
+            0.5 * (heads[:, I.H_MESH_FREQUENCY] + heads[:, I.H_MESH_FREQUENCY_END])
+            * n * heads[:, I.H_DT])
+        self._cycles = float(cycles[-1])
+        b = heads[:, I.H_HALF_BACKLASH]
+        step = 1 if not max_frames else max(1, int(math.ceil(len(bt) / max_frames)))
+        teeth = self.teeth
+        for i in range(0, len(bt), step):
+            t = float(bt[i])
+            self.out.set_time(TIMELINE, duration=t)
+            v1, v2 = self._vib(t)
+            nominal = 2 * math.pi * (float(cycles[i]) % teeth) / teeth
+            a1 = nominal + v1
+            # gear 2 turns the other way; half a tooth offset so the teeth interlock
+            a2 = -nominal - v2 + math.pi + math.pi / teeth
+            self.out.log('gears/gear1', rr.Transform3D(
+                translation=[-radius, 0.0, 0.0],
+                rotation=rr.RotationAxisAngle(axis=[0, 0, 1], radians=a1)))
+            self.out.log('gears/gear2', rr.Transform3D(
+                translation=[radius, 0.0, 0.0],
+                rotation=rr.RotationAxisAngle(axis=[0, 0, 1], radians=a2)))
+            x, half = float(last_dte[i]), float(b[i])
+            state = 'contact' if x > half else ('back-side' if x < -half else 'gap')
+            bar = 0.0 if half <= 0 else max(-2.0, min(2.0, x / half))
+            self.out.log('gears/mesh', rr.Points2D([[0.0, 0.0]], radii=0.08,
+                                                   colors=CONTACT_COLORS[state],
+                                                   labels=[f'{state}  DTE {x * 1e6:+.2f} um']))
+            self.out.log('gears/mesh/dte_bar', rr.LineStrips2D(
+                [[[0.0, -1.3], [0.0, -1.3 + 0.4 * bar]]], colors=CONTACT_COLORS[state],
+                radii=0.04))
+            self._count('gears/frames', 1)
+
+    # --- parameters ---
+    def parameter_values(self, t, values: dict) -> None:
+        """The parameters in force (a full read of the sim's parameters): the table."""
+        self.params.update(values)
+        self._table(t)
+
+    def parameter_event(self, t, changes) -> None:
+        """An accepted parameter change of the sim: ``changes`` = [(name, new value)]."""
+        lines = []
+        for name, new in changes:
+            old = self.params.get(name)
+            if old == new and name in self.params:
+                continue
+            self.params[name] = new
+            lines.append(f'{name}: {format_value(old) if old is not None else "?"} -> '
+                         f'{format_value(new)}')
+            if name == 'clutch_config':
+                self._reinit_reason = f'clutch_config changed to {new}'
+        if lines:
+            self.text('parameters', t, '; '.join(lines))
+            self._table(t)
+
+    def _table(self, t):
+        if not self.params:
+            return
+        rows = '\n'.join(f'| `{k}` | `{format_value(v)}` |'
+                         for k, v in sorted(self.params.items()))
+        title = f'**{self.node}** parameters in force' if self.node else 'parameters in force'
+        md = f'{title} (sim time {t:.3f} s)\n\n| parameter | value |\n|---|---|\n{rows}\n'
+        self.out.set_time(TIMELINE, duration=float(t))
+        self.out.log(PARAMETERS, self.rr.TextDocument(md, media_type=self.rr.MediaType.MARKDOWN))
+        self._count(PARAMETERS, 1)
+
+    # --- notes about the view itself ---
+    def note(self, t, text, level='INFO') -> None:
+        self.text('view', t, text, level)
+
+
+def parameter_value(v):
+    """The Python value of an rcl_interfaces/ParameterValue (rclpy or mcap-decoded)."""
+    kind = int(v.type)
+    fields = {1: 'bool_value', 2: 'integer_value', 3: 'double_value', 4: 'string_value',
+              5: 'byte_array_value', 6: 'bool_array_value', 7: 'integer_array_value',
+              8: 'double_array_value', 9: 'string_array_value'}
+    if kind not in fields:
+        return None
+    x = getattr(v, fields[kind])
+    return list(x) if kind >= 5 else x
+
+
+def parameter_changes(event, node: str):
+    """[(name, value)] of a ParameterEvent if it is from ``node`` (fully qualified), else None."""
+    if event.node != node:
+        return None
+    return [(p.name, parameter_value(p.value))
+            for p in list(event.new_parameters) + list(event.changed_parameters)]
+
+
+def odte_row(t, names, position, velocity):
+    """(t, direction, fm, odte) of a ``sweep/odte`` JointState, or None: the sweep node names
+    the point ``<direction>...``, position[0] is the ODTE [m], velocity[0] the mesh frequency."""
+    if not len(names) or not len(position) or not len(velocity):
+        return None
+    direction = 'down' if 'down' in names[0] else 'up'
+    return (float(t), direction, float(velocity[0]), float(position[0]))
+
+
+def odte_rows_from_bytes(raws) -> list:
+    """:func:`odte_row` of serialized ``sweep/odte`` messages (malformed ones skipped)."""
+    rows = []
+    for raw in raws:
+        try:
+            stamp, names, position, velocity, _ = joint_state_fields(raw)
+        except ValueError:
+            continue
+        row = odte_row(stamp * 1e-9, names, position, velocity)
+        if row is not None:
+            rows.append(row)
+    return rows
