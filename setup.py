@@ -27,6 +27,7 @@ setup(
             'sim_node = gear_rig_sim.nodes.sim_node:main',
             'sweep_node = gear_rig_sim.nodes.sweep_node:main',
             'recorder_node = gear_rig_sim.nodes.recorder_node:main',
+            'live_view = gear_rig_sim.nodes.live_view:main',
             'batch_sweep = gear_rig_sim.cli.batch_sweep:main',
             'replay = gear_rig_sim.cli.replay:main',
             'paper_study = gear_rig_sim.cli.paper_study:main',

@@ -351,8 +351,10 @@ class RigMap:
                         + [e for e in self._styled if e.startswith('clutch/')])
             reason = self._reinit_reason or 'reset or clutch_config change'
             self._reinit_reason = None
-            self.text('sim', at, f're-initialised to static equilibrium ({reason}): epoch '
-                      f'{int(epoch[i])} from tick {int(seq[i])}', 'WARN')
+            jump = int(epoch[i] - prev_epoch[i])
+            times = f', {jump} re-initialisations' if jump > 1 else ''
+            self.text('sim', at, f're-initialised to static equilibrium ({reason}{times}): '
+                      f'epoch {int(epoch[i])} from tick {int(seq[i])}', 'WARN')
         prev_rev = np.concatenate([[self._revision if self._revision is not None else rev[0]],
                                    rev[:-1]])
         for i in np.nonzero(rev != prev_rev)[0]:
@@ -470,6 +472,23 @@ class RigMap:
             self.counts[f'sweep/plot/{direction}'] = len(pts)
 
     # --- gears ---
+    def _gear_outlines(self, radius=1.0):
+        rr = self.rr
+        outline = gear_outline(self.teeth, radius, 0.06)
+        for g in ('gear1', 'gear2'):
+            self.out.log(f'gears/{g}', rr.LineStrips2D([outline], colors=JOINT_COLORS[g],
+                                                       radii=0.01), static=True)
+            self.out.log(f'gears/{g}/mark', rr.LineStrips2D(
+                [[[0, 0], [radius * 0.8, 0]]], colors=JOINT_COLORS[g], radii=0.02), static=True)
+
+    def set_teeth(self, teeth: int) -> None:
+        """Teeth per gear of the animation (redrawn if it is already shown)."""
+        teeth = max(1, int(teeth))
+        if teeth != self.teeth:
+            self.teeth = teeth
+            if 'gears/gear1' in self._styled:
+                self._gear_outlines()
+
     def _vib(self, t):
         if self._joint_t.size == 0:
             return 0.0, 0.0
@@ -486,13 +505,7 @@ class RigMap:
         if 'gears/gear1' not in self._styled:
             self._styled.add('gears/gear1')
             self.has_gears = True
-            outline = gear_outline(self.teeth, radius, 0.06)
-            for g in ('gear1', 'gear2'):
-                self.out.log(f'gears/{g}', rr.LineStrips2D([outline], colors=JOINT_COLORS[g],
-                                                           radii=0.01), static=True)
-                self.out.log(f'gears/{g}/mark', rr.LineStrips2D(
-                    [[[0, 0], [radius * 0.8, 0]]], colors=JOINT_COLORS[g], radii=0.02),
-                    static=True)
+            self._gear_outlines()
         # nominal mesh phase [cycles] at every batch end, integrated with the trapezoid rule
         cycles = self._cycles + np.cumsum(
             0.5 * (heads[:, I.H_MESH_FREQUENCY] + heads[:, I.H_MESH_FREQUENCY_END])
@@ -558,6 +571,10 @@ class RigMap:
         self.out.set_time(TIMELINE, duration=float(t))
         self.out.log(PARAMETERS, self.rr.TextDocument(md, media_type=self.rr.MediaType.MARKDOWN))
         self._count(PARAMETERS, 1)
+
+    def refresh(self, t) -> None:
+        """Log again what a viewer that connects late needs beyond the static data."""
+        self._table(t)
 
     # --- notes about the view itself ---
     def note(self, t, text, level='INFO') -> None:
