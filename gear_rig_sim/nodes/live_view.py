@@ -216,6 +216,7 @@ class LiveView(Node):
         self._samples = 0
         self._logged = 0
         self._last_flush = time.monotonic()
+        self._started = False
         self.create_timer(opts.flush_period, self.flush)
         self.create_timer(1.0, self._second)
         if self.link is not None:
@@ -275,6 +276,7 @@ class LiveView(Node):
                 return
             current = {n: parameter_value(v) for n, v in zip(names, values)}
             self.map.parameter_values(self.map.last_time, current)
+            self.get_logger().info(f'read {len(current)} parameters of {self.sim_fqn}')
             self._apply_teeth()
             self._params_state = 'done'
         return done
@@ -293,10 +295,13 @@ class LiveView(Node):
             self.map.set_teeth(teeth)
 
     # ------------------------------------------------------------------ timers
-    def _second(self):
+    def _ask_parameters(self):
         if self._params_state == 'wanted' and self._params.services_are_ready():
             self._params_state = 'asked'
             self._params.list_parameters(callback=self._listed)
+
+    def _second(self):
+        self._ask_parameters()
         now = time.monotonic()
         w0, n0 = self._window
         if now - w0 >= 1.0:
@@ -329,6 +334,7 @@ class LiveView(Node):
 
     def flush(self):
         """Log everything queued since the last pass."""
+        self._ask_parameters()
         q = {}
         for kind, queue in self._q.items():   # the callbacks append to these very lists
             if queue:
@@ -348,6 +354,17 @@ class LiveView(Node):
                 if kind in q:
                     m.joint_state_bytes(kind, q[kind])
             raws = q.get(I.DTE_BATCH)
+            if raws and not self._started:
+                self._started = True
+                first = float64_multiarray_header(raws[0])
+                if first is not None and len(first[2]) >= I.DTE_HEADER_SIZE:
+                    h = first[2]
+                    self.get_logger().info(f'receiving {self.sim_fqn}: first dte_batch at tick '
+                                           f'{int(h[I.H_SEQUENCE])}')
+                    m.note(h[I.H_FIRST_TIME], f'live view of {self.sim_fqn} from tick '
+                           f'{int(h[I.H_SEQUENCE])}: DTE logged at full rate up to '
+                           f'{self.opts.max_dte_rate:,.0f} samples/s wall, beyond that the min '
+                           'and max of every k steps')
             if raws:
                 for raw in raws:
                     h = float64_multiarray_header(raw, 0)
