@@ -49,6 +49,8 @@ PROG = 'live_view'
 EXIT_VIEWER_LOST = 3
 #: gear animation frames per wall second at most
 MAX_GEAR_FPS = 100
+#: queued messages a subscription callback takes at once
+DRAIN_MAX = 256
 
 
 def _namespace(text: str) -> str:
@@ -196,15 +198,18 @@ class LiveView(Node):
                                      self.process)
 
         # queues filled by the callbacks, emptied by the flush timer
+        self._drain = True
         self._q = {k: [] for k in (I.DTE_BATCH, I.JOINT_STATES, I.MESH_STATE, I.CLUTCH_ENGAGED,
                                    I.SWEEP_ODTE)}
         self._events: list = []
         deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        for kind, mtype in ((I.DTE_BATCH, Float64MultiArray), (I.JOINT_STATES, JointState),
-                            (I.MESH_STATE, JointState), (I.CLUTCH_ENGAGED, JointState)):
-            self.create_subscription(mtype, f'{ns}/{kind}', self._q[kind].append, deep, raw=True)
-        self.create_subscription(JointState, f'{sweep}/{I.SWEEP_ODTE}',
-                                 self._q[I.SWEEP_ODTE].append, deep, raw=True)
+        for kind, mtype, topic in (
+                (I.DTE_BATCH, Float64MultiArray, f'{ns}/{I.DTE_BATCH}'),
+                (I.JOINT_STATES, JointState, f'{ns}/{I.JOINT_STATES}'),
+                (I.MESH_STATE, JointState, f'{ns}/{I.MESH_STATE}'),
+                (I.CLUTCH_ENGAGED, JointState, f'{ns}/{I.CLUTCH_ENGAGED}'),
+                (I.SWEEP_ODTE, JointState, f'{sweep}/{I.SWEEP_ODTE}')):
+            self._subscribe(kind, mtype, topic, deep)
         self.create_subscription(ParameterEvent, '/parameter_events', self._on_event,
                                  qos_profile_parameter_events)
         self._params = AsyncParameterClient(self, self.sim_fqn)
@@ -262,6 +267,30 @@ class LiveView(Node):
             self.map.refresh(self.map.last_time)
 
     # ------------------------------------------------------------------ callbacks
+    def _subscribe(self, kind, mtype, topic, qos):
+        """A raw subscription whose callback also takes what else is queued (up to
+        DRAIN_MAX): the executor costs far more per message (it rebuilds and waits on its wait
+        set) than the append, and would fall behind the fast-mode sim otherwise."""
+        queue = self._q[kind]
+        holder = {}
+
+        def callback(raw):
+            queue.append(raw)
+            sub = holder.get('sub')
+            if sub is None or not self._drain:
+                return
+            try:
+                with sub.handle:
+                    take = sub.handle.take_message
+                    for _ in range(DRAIN_MAX):
+                        taken = take(mtype, True)
+                        if taken is None:
+                            break
+                        queue.append(taken[0])
+            except AttributeError:
+                self._drain = False
+        holder['sub'] = self.create_subscription(mtype, topic, callback, qos, raw=True)
+
     def _on_event(self, event):
         changes = parameter_changes(event, self.sim_fqn)
         if changes:

@@ -245,13 +245,14 @@ class RigMap:
         v = np.asarray(v, dtype=np.float64)
         if t.size == 0:
             return
-        if points:
-            style = rr.SeriesPoints(names=name, colors=color, marker_sizes=width,
-                                    visible_series=visible)
-        else:
-            style = rr.SeriesLines(names=name, colors=color, widths=width,
-                                   visible_series=visible, aggregation_policy=aggregation)
-        self._style(entity, style)
+        if entity not in self._styled:
+            if points:
+                style = rr.SeriesPoints(names=name, colors=color, marker_sizes=width,
+                                        visible_series=visible)
+            else:
+                style = rr.SeriesLines(names=name, colors=color, widths=width,
+                                       visible_series=visible, aggregation_policy=aggregation)
+            self._style(entity, style)
         indexes = [rr.TimeColumn(TIMELINE, duration=t)]
         if extra_index is not None:
             indexes.append(extra_index)
@@ -489,14 +490,6 @@ class RigMap:
             if 'gears/gear1' in self._styled:
                 self._gear_outlines()
 
-    def _vib(self, t):
-        if self._joint_t.size == 0:
-            return 0.0, 0.0
-        i = int(np.searchsorted(self._joint_t, t + 1e-12, side='right')) - 1
-        if i < 0:
-            return 0.0, 0.0
-        return float(self._joint_v[i, 0]), float(self._joint_v[i, 1])
-
     def _gears(self, heads, n, bt, last_dte, max_frames):
         """Two equal gears (the paper's Table 1) meshing at the origin; angle = nominal rotation
         (the mesh phase integrated from the batch headers) + the published vibration."""
@@ -513,31 +506,35 @@ class RigMap:
         self._cycles = float(cycles[-1])
         b = heads[:, I.H_HALF_BACKLASH]
         step = 1 if not max_frames else max(1, int(math.ceil(len(bt) / max_frames)))
+        sel = np.arange(0, len(bt), step)
+        t = bt[sel]
         teeth = self.teeth
-        for i in range(0, len(bt), step):
-            t = float(bt[i])
-            self.out.set_time(TIMELINE, duration=t)
-            v1, v2 = self._vib(t)
-            nominal = 2 * math.pi * (float(cycles[i]) % teeth) / teeth
-            a1 = nominal + v1
-            # gear 2 turns the other way; half a tooth offset so the teeth interlock
-            a2 = -nominal - v2 + math.pi + math.pi / teeth
-            self.out.log('gears/gear1', rr.Transform3D(
-                translation=[-radius, 0.0, 0.0],
-                rotation=rr.RotationAxisAngle(axis=[0, 0, 1], radians=a1)))
-            self.out.log('gears/gear2', rr.Transform3D(
-                translation=[radius, 0.0, 0.0],
-                rotation=rr.RotationAxisAngle(axis=[0, 0, 1], radians=a2)))
-            x, half = float(last_dte[i]), float(b[i])
-            state = 'contact' if x > half else ('back-side' if x < -half else 'gap')
-            bar = 0.0 if half <= 0 else max(-2.0, min(2.0, x / half))
-            self.out.log('gears/mesh', rr.Points2D([[0.0, 0.0]], radii=0.08,
-                                                   colors=CONTACT_COLORS[state],
-                                                   labels=[f'{state}  DTE {x * 1e6:+.2f} um']))
-            self.out.log('gears/mesh/dte_bar', rr.LineStrips2D(
-                [[[0.0, -1.3], [0.0, -1.3 + 0.4 * bar]]], colors=CONTACT_COLORS[state],
-                radii=0.04))
-            self._count('gears/frames', 1)
+        vib = np.zeros((t.size, 2))
+        if self._joint_t.size:               # the latest published angles at or before t
+            j = np.searchsorted(self._joint_t, t + 1e-12, side='right') - 1
+            vib = np.where((j >= 0)[:, None], self._joint_v[np.maximum(j, 0)], 0.0)
+        nominal = 2 * math.pi * np.mod(cycles[sel], teeth) / teeth
+        a1 = nominal + vib[:, 0]
+        # gear 2 turns the other way; half a tooth offset so the teeth interlock
+        a2 = -nominal - vib[:, 1] + math.pi + math.pi / teeth
+        x, half = last_dte[sel], b[sel]
+        state = np.where(x > half, 'contact', np.where(x < -half, 'back-side', 'gap'))
+        bar = np.where(half > 0, np.clip(x / np.where(half > 0, half, 1.0), -2.0, 2.0), 0.0)
+        colors = np.array([CONTACT_COLORS[s] for s in state], dtype=np.uint8).reshape(-1, 3)
+        index = [rr.TimeColumn(TIMELINE, duration=t)]
+        n = t.size
+        for g, sign, angle in (('gear1', -1.0, a1), ('gear2', 1.0, a2)):
+            self.out.send_columns(f'gears/{g}', index, rr.Transform3D.columns(
+                translation=np.tile([sign * radius, 0.0, 0.0], (n, 1)),
+                rotation_axis_angle=[rr.RotationAxisAngle(axis=[0, 0, 1], radians=float(a))
+                                     for a in angle]))
+        self.out.send_columns('gears/mesh', index, rr.Points2D.columns(
+            positions=np.zeros((n, 2)), radii=np.full(n, 0.08), colors=colors,
+            labels=[f'{s}  DTE {v * 1e6:+.2f} um' for s, v in zip(state, x)]))
+        self.out.send_columns('gears/mesh/dte_bar', index, rr.LineStrips2D.columns(
+            strips=[np.array([[0.0, -1.3], [0.0, -1.3 + 0.4 * v]]) for v in bar],
+            colors=colors, radii=np.full(n, 0.04)))
+        self._count('gears/frames', n)
 
     # --- parameters ---
     def parameter_values(self, t, values: dict) -> None:
