@@ -41,7 +41,8 @@ def cpu_seconds(pid: int) -> float:
         return float('nan')
 
 
-def one_run(with_view: bool, seconds: float, domain: int, tmp: Path, index: int) -> dict:
+def one_run(with_view: bool, seconds: float, domain: int, tmp: Path, index: int,
+            view_argv=None) -> dict:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -57,7 +58,8 @@ def one_run(with_view: bool, seconds: float, domain: int, tmp: Path, index: int)
     view_log = tmp / f'live_view_{index}.log'
     rrd = tmp / f'live_{index}.rrd'
     if with_view:
-        view = subprocess.Popen([executable('live_view'), '--save', str(rrd)], env=env,
+        view = subprocess.Popen(view_argv or [executable('live_view'), '--save', str(rrd)],
+                                env=env,
                                 stdout=open(view_log, 'w'), stderr=subprocess.STDOUT)
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, domain_id=domain)
@@ -93,7 +95,7 @@ def one_run(with_view: bool, seconds: float, domain: int, tmp: Path, index: int)
             spin_until(lambda: False, 1.0)          # let the match settle
         fut = params.set_parameters([Parameter('paused', value=False)])
         assert spin_until(fut.done, 10)
-        if with_view:
+        if with_view and not view_argv:
             assert spin_until(lambda: 'receiving /' in view_log.read_text(), 30), \
                 view_log.read_text()
         t_start = time.monotonic() + 2.0
@@ -115,7 +117,7 @@ def one_run(with_view: bool, seconds: float, domain: int, tmp: Path, index: int)
     out = {'with_view': with_view, 'rtf': rtf,
            'rtf_reported': sum(reported) / len(reported) if reported else float('nan'),
            'load': os.getloadavg()[0], 'sim_cpu': sim_cpu, 'view_cpu': view_cpu}
-    if with_view:
+    if with_view and not view_argv:
         text = view_log.read_text()
         k = re.findall(r'every (\d+) steps', text)
         stop = re.search(r'(\d+) DTE samples in, (\d+) points logged, (\d+) batches lost', text)

@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import ipaddress
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -100,6 +101,13 @@ def build_parser() -> argparse.ArgumentParser:
                    'as the min and max of every k steps (default %(default)g)')
     p.add_argument('--flush-period', type=float, default=0.1,
                    help='wall seconds between two logging passes (default %(default)s)')
+    p.add_argument('--nice', type=int, default=10,
+                   help='lower this process\'s CPU priority by this much, so that on a busy '
+                   'machine the sim gets the CPU first and the view falls behind instead (0 = '
+                   'no change; default %(default)s)')
+    p.add_argument('--reliable', action='store_true',
+                   help='subscribe reliably (the sim then handles acknowledgements and resends '
+                   'for the view; default: best effort, a lost batch is marked in the view)')
     p.add_argument('--recording-id', default=None,
                    help='Rerun recording id (default live_<sim node>_<start time>)')
     return p
@@ -132,6 +140,8 @@ class Options:
             return f'--teeth {self.teeth}: needs at least 1 tooth per gear'
         if not self.max_dte_rate > 0:
             return f'--max-dte-rate {self.max_dte_rate}: must be positive'
+        if not 0 <= self.nice <= 19:
+            return f'--nice {self.nice}: must be in 0..19'
         if not 0 < self.flush_period <= 10:
             return f'--flush-period {self.flush_period}: must be in (0, 10] s'
         if self.save:
@@ -159,6 +169,9 @@ class LiveView(Node):
             f'live_{opts.sim_node}_{time.strftime("%Y%m%d_%H%M%S")}'
         self.streams = Streams()
         self.map = RigMap(self.streams, teeth=opts.teeth or 50, node=self.sim_fqn)
+        self.map.gap_notes = False               # reported once a second by _second
+        self._lost_reported = 0
+        self._lost_logged_at = -1e9
         self._bp_kinds = (False, False)
         self.streams.blueprint(self._blueprint())
         self.file_rec = None
@@ -202,7 +215,10 @@ class LiveView(Node):
         self._q = {k: [] for k in (I.DTE_BATCH, I.JOINT_STATES, I.MESH_STATE, I.CLUTCH_ENGAGED,
                                    I.SWEEP_ODTE)}
         self._events: list = []
-        deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        # best effort by default: a reliable reader costs the sim acknowledgements, and
+        # resends whenever the (niced) view falls behind; lost batches show in /events/view
+        deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE if opts.reliable
+                          else ReliabilityPolicy.BEST_EFFORT)
         for kind, mtype, topic in (
                 (I.DTE_BATCH, Float64MultiArray, f'{ns}/{I.DTE_BATCH}'),
                 (I.JOINT_STATES, JointState, f'{ns}/{I.JOINT_STATES}'),
@@ -336,6 +352,16 @@ class LiveView(Node):
         if now - w0 >= 1.0:
             self._decimation((self._samples - n0) / (now - w0))
             self._window = (now, self._samples)
+        lost = self.map.lost_batches - self._lost_reported
+        if lost > 0:
+            self._lost_reported = self.map.lost_batches
+            text = (f'{lost} dte_batch messages not received in the last second (the view '
+                    f'fell behind the sim; {self.map.lost_batches} in all): the DTE has gaps '
+                    'there, the sim and a recorder are not affected')
+            self.map.note(self.map.last_time, text, 'WARN')
+            if now - self._lost_logged_at >= 10.0:    # the log says it at most every 10 s
+                self._lost_logged_at = now
+                self.get_logger().warning(text)
         if self.link is not None:
             self._check_link()
 
@@ -395,12 +421,9 @@ class LiveView(Node):
                            f'{self.opts.max_dte_rate:,.0f} samples/s wall, beyond that the min '
                            'and max of every k steps')
             if raws:
-                for raw in raws:
-                    h = float64_multiarray_header(raw, 0)
-                    if h is not None:
-                        self._samples += max(h[1] - I.DTE_HEADER_SIZE, 0)
                 frames = max(1, int(math.ceil(MAX_GEAR_FPS * max(wall, 1e-3))))
                 self._logged += m.dte_batch_bytes(raws, minmax=self.k, max_frames=frames)
+                self._samples = m.samples_in
             if I.SWEEP_ODTE in q:
                 m.odte(odte_rows_from_bytes(q[I.SWEEP_ODTE]))
             kinds = (m.has_sweep, m.has_clutch)
@@ -443,6 +466,8 @@ def main(args=None):
         return EXIT_BAD_INPUT
     if opts.save:
         Path(opts.save).unlink(missing_ok=True)   # written by the FileSink from the start
+    if opts.nice > 0:
+        os.nice(opts.nice)                        # before any thread exists: they all inherit
 
     def finish(node, signalled, executor):
         node.close()

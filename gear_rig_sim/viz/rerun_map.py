@@ -225,6 +225,9 @@ class RigMap:
         self._reinit_reason = None
         self.last_time = 0.0
         self.lost_batches = 0
+        #: a note per call on missing batches (replay); live_view reports them once a second
+        self.gap_notes = True
+        self.samples_in = 0
         self.has_clutch = False
         self.has_sweep = False
         self.has_gears = False
@@ -301,6 +304,7 @@ class RigMap:
         t0 = heads[:, I.H_FIRST_TIME]
         bt = t0 + dt * np.maximum(n - 1, 0)
         self._events(heads, t0, bt)
+        self.samples_in += int(n.sum())
         t = np.concatenate([t0[i] + dt[i] * np.arange(len(s)) for i, s in enumerate(samples)])
         v = np.concatenate([np.asarray(s, dtype=np.float64) for s in samples])
         if stride > 1:
@@ -339,10 +343,14 @@ class RigMap:
         prev_seq = np.concatenate([[self._sequence if self._sequence is not None else seq[0] - 1],
                                    seq[:-1]])
         gaps = seq - prev_seq - 1
-        for i in np.nonzero(gaps > 0)[0]:
-            self.lost_batches += int(gaps[i])
-            self.text('view', t0[i], f'{int(gaps[i])} dte_batch messages lost before tick '
-                      f'{int(seq[i])} (not received)', 'WARN')
+        where = np.nonzero(gaps > 0)[0]
+        if where.size:
+            lost = int(gaps[where].sum())
+            self.lost_batches += lost
+            if self.gap_notes:
+                self.text('view', t0[where[0]], f'{lost} dte_batch messages missing in '
+                          f'{where.size} gap(s), the first before tick {int(seq[where[0]])}',
+                          'WARN')
         prev_epoch = np.concatenate([[self._epoch if self._epoch is not None else epoch[0]],
                                      epoch[:-1]])
         for i in np.nonzero(epoch != prev_epoch)[0]:
