@@ -295,9 +295,14 @@ def main(args=None):
     if output:
         sinks.append(rr.FileSink(output))
     if ns.spawn:
-        # the viewer listens on 127.0.0.1:9876 and we connect to it there
-        rr.spawn(connect=False)
-        sinks.append(rr.GrpcSink())
+        # the native viewer on 127.0.0.1:9876 only (rr.spawn would listen on all interfaces);
+        # it stays open after the replay
+        from ..viz.viewer import DEFAULT_GRPC_PORT, grpc_url, port_open, spawn_viewer
+        if not port_open('127.0.0.1', DEFAULT_GRPC_PORT):
+            viewer = spawn_viewer('127.0.0.1', DEFAULT_GRPC_PORT, '75%', '1GiB')
+            if not viewer.wait_listening('127.0.0.1', DEFAULT_GRPC_PORT):
+                return _error('--spawn: the viewer did not start (is there a display?)')
+        sinks.append(rr.GrpcSink(grpc_url('127.0.0.1', DEFAULT_GRPC_PORT)))
     elif ns.connect:
         sinks.append(rr.GrpcSink(ns.connect))
     rec.set_sinks(*sinks, default_blueprint=bp)
