@@ -18,7 +18,11 @@ import numpy as np
 import pytest
 
 from helpers import spin_until
-from test_ros_run import installed_executable
+
+try:                                     # main moves it into helpers; before, test_ros_run had it
+    from helpers import installed_executable
+except ImportError:
+    from test_ros_run import installed_executable
 
 from gear_rig_sim.common import interface as I  # noqa: E741
 
