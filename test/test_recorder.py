@@ -20,12 +20,12 @@ from helpers import spin_until
 from gear_rig_sim import bag as bagmod
 from gear_rig_sim.bag.msgdefs import message_definition
 from gear_rig_sim.bag.qos import qos_dict
-from gear_rig_sim.common import interface as I
+from gear_rig_sim.common import interface as ifc
 
 TIMEOUT = 10.0
-RIG = [f'/{t}' for t in (I.JOINT_STATES, I.MESH_STATE, I.CLUTCH_STATES, I.CLUTCH_ENGAGED,
-                         I.DTE_BATCH)]
-ALL_SIM_TOPICS = RIG + [I.CLOCK, I.DIAGNOSTICS]
+RIG = [f'/{t}' for t in (ifc.JOINT_STATES, ifc.MESH_STATE, ifc.CLUTCH_STATES, ifc.CLUTCH_ENGAGED,
+                         ifc.DTE_BATCH)]
+ALL_SIM_TOPICS = RIG + [ifc.CLOCK, ifc.DIAGNOSTICS]
 TICKS = 60
 
 
@@ -86,7 +86,7 @@ def ns(stamp):
 
 
 def dte_header(msg):
-    return np.asarray(msg.data[:I.DTE_HEADER_SIZE])
+    return np.asarray(msg.data[:ifc.DTE_HEADER_SIZE])
 
 
 def make_recorder(context, out, **params):
@@ -123,7 +123,7 @@ class SimRecording:
         self.ex = SingleThreadedExecutor(context=context)
         for n in (self.sim, self.probe, self.recorder):
             self.ex.add_node(n)
-        types = {I.DTE_BATCH: Float64MultiArray, I.CLOCK: Clock, I.DIAGNOSTICS: DiagnosticArray}
+        types = {ifc.DTE_BATCH: Float64MultiArray, ifc.CLOCK: Clock, ifc.DIAGNOSTICS: DiagnosticArray}
         self.got = {t: [] for t in ALL_SIM_TOPICS}
         for topic, bucket in self.got.items():
             self.probe.create_subscription(types.get(topic.lstrip('/'), types.get(topic, JointState)),
@@ -137,11 +137,11 @@ class SimRecording:
         fut = step.call_async(Trigger.Request())
         assert spin_until(self.ex, fut.done, TIMEOUT) and fut.result().success
         assert spin_until(self.ex, lambda: all(len(self.got[t]) >= ticks
-                                               for t in RIG + [I.CLOCK]), TIMEOUT), self.counts()
+                                               for t in RIG + [ifc.CLOCK]), TIMEOUT), self.counts()
         # every message the probe saw, the recorder saw too (same publishers, same executor)
         # ... including at least one status of the recorder's own on /diagnostics
         assert spin_until(self.ex, lambda: self.caught_up() and any(
-            st.name.startswith('recorder_node') for d in self.got[I.DIAGNOSTICS]
+            st.name.startswith('recorder_node') for d in self.got[ifc.DIAGNOSTICS]
             for st in d.status), TIMEOUT), self.counts()
         self.summary = self.recorder.close()
         self.out = Path(out)
@@ -183,7 +183,7 @@ def joint_state_bytes(i):
     from sensor_msgs.msg import JointState
     m = JointState()
     m.header.stamp.sec, m.header.stamp.nanosec = divmod(i * 1_000_000, 1_000_000_000)
-    m.name = list(I.JOINT_NAMES)
+    m.name = list(ifc.JOINT_NAMES)
     m.position = [float(i), 0.5, -0.5, 1e-3 * i]
     m.velocity = [1.0, 2.0, 3.0, 4.0]
     m.effort = [150.0, 150.0, 150.0, 150.0]
@@ -277,11 +277,11 @@ def test_stamp_and_dte_batch_peek_read_the_serialized_bytes():
     for label in ('', 'dte_m', 'x' * 13):       # label lengths move the data's alignment
         m = Float64MultiArray()
         m.layout.dim = [MultiArrayDimension(label=label, size=100, stride=100)]
-        m.layout.data_offset = I.DTE_HEADER_SIZE
-        head = [0.0] * I.DTE_HEADER_SIZE
-        head[I.H_SEQUENCE] = 77
-        head[I.H_FIRST_TIME] = 0.25 + 1e-5
-        head[I.H_DT] = 1e-5
+        m.layout.data_offset = ifc.DTE_HEADER_SIZE
+        head = [0.0] * ifc.DTE_HEADER_SIZE
+        head[ifc.H_SEQUENCE] = 77
+        head[ifc.H_FIRST_TIME] = 0.25 + 1e-5
+        head[ifc.H_DT] = 1e-5
         m.data = head + [0.0] * 100
         assert dte_batch_peek(serialize_message(m)) == (77, 251_000_000)
 
@@ -292,20 +292,20 @@ def test_every_published_message_is_in_the_bag_and_decodes_to_what_was_published
     s = run.summary
     probe_counts, rec_counts = run.counts()
     assert s['closed_cleanly'] and s['dropped'] == 0
-    for topic in RIG + [I.CLOCK]:
+    for topic in RIG + [ifc.CLOCK]:
         assert probe_counts[topic] == s['topics'][topic]['messages'] == TICKS, topic
     # /diagnostics also carries the recorder's own status; it has at least what the probe got
-    assert s['topics'][I.DIAGNOSTICS]['messages'] >= probe_counts[I.DIAGNOSTICS] > 0
-    seq = s['topics'][f'/{I.DTE_BATCH}']['sequence']
+    assert s['topics'][ifc.DIAGNOSTICS]['messages'] >= probe_counts[ifc.DIAGNOSTICS] > 0
+    seq = s['topics'][f'/{ifc.DTE_BATCH}']['sequence']
     assert (seq['first'], seq['last'], seq['gaps'], seq['dropped']) == (1, TICKS, 0, 0)
 
     msgs, (meta, conns) = read_with_rosbags(run.out)
     decoded = read_with_mcap_ros2(run.out)
     for topic, published in run.got.items():
         assert len(msgs[topic]) == len(decoded[topic]) == s['topics'][topic]['messages'], topic
-    batches = [m for _, m in msgs[f'/{I.DTE_BATCH}']]
-    assert [int(dte_header(b)[I.H_SEQUENCE]) for b in batches] == list(range(1, TICKS + 1))
-    for got, pub, dec in zip(batches, run.got[f'/{I.DTE_BATCH}'], decoded[f'/{I.DTE_BATCH}']):
+    batches = [m for _, m in msgs[f'/{ifc.DTE_BATCH}']]
+    assert [int(dte_header(b)[ifc.H_SEQUENCE]) for b in batches] == list(range(1, TICKS + 1))
+    for got, pub, dec in zip(batches, run.got[f'/{ifc.DTE_BATCH}'], decoded[f'/{ifc.DTE_BATCH}']):
         assert np.array_equal(np.asarray(got.data), np.asarray(pub.data))
         assert np.array_equal(np.asarray(dec[1].data), np.asarray(pub.data))
     for topic in RIG[:4]:
@@ -314,7 +314,7 @@ def test_every_published_message_is_in_the_bag_and_decodes_to_what_was_published
             assert np.array_equal(got.position, pub.position)
             assert np.array_equal(got.effort, pub.effort)
             assert stamp == ns(pub.header.stamp)          # log time = the sim stamp
-    diag = [m for _, m in decoded[I.DIAGNOSTICS]]
+    diag = [m for _, m in decoded[ifc.DIAGNOSTICS]]
     assert any(st.name.startswith('recorder_node') for d in diag for st in d.status)
 
     # log times: sim time, never decreasing, ending at the last tick
@@ -324,8 +324,8 @@ def test_every_published_message_is_in_the_bag_and_decodes_to_what_was_published
     assert max(times) == TICKS * 10_000_000
     assert s['duration_s'] == pytest.approx(TICKS * 0.01, abs=0.011)
     # a batch is logged at its last sample's time, which is its tick's stamp
-    clocks = [ns(c.clock) for c in run.got[I.CLOCK]]
-    batch_times = [r[1] for r in raw if r[0] == f'/{I.DTE_BATCH}']
+    clocks = [ns(c.clock) for c in run.got[ifc.CLOCK]]
+    batch_times = [r[1] for r in raw if r[0] == f'/{ifc.DTE_BATCH}']
     assert batch_times == clocks[-TICKS:]
 
     # metadata.yaml agrees with the summary and has the QoS the sim offers
@@ -335,10 +335,10 @@ def test_every_published_message_is_in_the_bag_and_decodes_to_what_was_published
     assert counts == {t: v['messages'] for t, v in s['topics'].items()}
     qos = {t['topic_metadata']['name']: t['topic_metadata']['offered_qos_profiles']
            for t in m['topics_with_message_count']}
-    assert qos[f'/{I.DTE_BATCH}'][0]['reliability'] == 'reliable'
+    assert qos[f'/{ifc.DTE_BATCH}'][0]['reliability'] == 'reliable'
     hashes = {t['topic_metadata']['name']: t['topic_metadata']['type_description_hash']
               for t in m['topics_with_message_count']}
-    assert hashes[f'/{I.JOINT_STATES}'].startswith('RIHS01_')
+    assert hashes[f'/{ifc.JOINT_STATES}'].startswith('RIHS01_')
     assert json.loads((run.out / 'summary.json').read_text())['message_count'] == s['message_count']
 
 
@@ -374,14 +374,14 @@ def test_schemas_and_hashes_are_the_jazzy_typestore_ones_and_rosbags_anyreader_d
             got.setdefault(conn.topic, []).append((stamp, reader.deserialize(raw, conn.msgtype)))
     assert {t: len(v) for t, v in got.items()} == {
         t: v['messages'] for t, v in run.summary['topics'].items()}
-    for (stamp, msg), pub in zip(got[f'/{I.JOINT_STATES}'], run.got[f'/{I.JOINT_STATES}']):
+    for (stamp, msg), pub in zip(got[f'/{ifc.JOINT_STATES}'], run.got[f'/{ifc.JOINT_STATES}']):
         assert stamp == ns(pub.header.stamp) and list(msg.name) == list(pub.name)
         assert np.array_equal(msg.position, pub.position)
-    for (_, msg), pub in zip(got[f'/{I.DTE_BATCH}'], run.got[f'/{I.DTE_BATCH}']):
+    for (_, msg), pub in zip(got[f'/{ifc.DTE_BATCH}'], run.got[f'/{ifc.DTE_BATCH}']):
         assert np.array_equal(msg.data, np.asarray(pub.data))
-    assert [ns(msg.clock) for _, msg in got[I.CLOCK]] == [ns(c.clock) for c in run.got[I.CLOCK]]
+    assert [ns(msg.clock) for _, msg in got[ifc.CLOCK]] == [ns(c.clock) for c in run.got[ifc.CLOCK]]
     assert any(st.name.startswith('recorder_node') and st.values
-               for _, d in got[I.DIAGNOSTICS] for st in d.status)
+               for _, d in got[ifc.DIAGNOSTICS] for st in d.status)
 
 
 def test_message_definitions_and_stamp_detection_come_from_the_typestore():
@@ -591,7 +591,7 @@ class FakeRig:
             i = self.sent
             m = JointState()
             m.header.stamp.sec, m.header.stamp.nanosec = divmod((i + 1) * 1_000_000, 1_000_000_000)
-            m.name = list(I.JOINT_NAMES)
+            m.name = list(ifc.JOINT_NAMES)
             m.position = [float(i), 0.0, 0.0, 0.0]
             self.js.publish(m)
             if i % 10 == 0:
@@ -777,7 +777,7 @@ def test_replay_writes_an_rrd_with_the_blueprint_entities_and_sample_counts(sim_
     assert rows['/dte/backlash_pos'] == rows['/dte/backlash_neg'] == TICKS
     assert rows['/dte/mesh_state'] == TICKS
     assert rows['/mesh_frequency'] == TICKS
-    for joint in I.JOINT_NAMES:
+    for joint in ifc.JOINT_NAMES:
         assert rows[f'/angles/{joint}'] == TICKS
     for clutch in ('clutch_in', 'clutch_out'):
         assert rows[f'/clutch/engaged/{clutch}'] == TICKS
@@ -818,8 +818,8 @@ def test_rerun_mcap_convert_of_a_recorded_bag_plots_with_names_on_a_duration_tim
         batch = chunk.to_record_batch()
         if 'SeriesLines:names' in batch.schema.names:
             names[chunk.entity_path] = batch.column('SeriesLines:names')[0].as_py()
-    assert names['/joint_states/position'] == list(I.JOINT_NAMES)
-    assert names['/mesh_state/position'] == list(I.MESH_NAMES)
+    assert names['/joint_states/position'] == list(ifc.JOINT_NAMES)
+    assert names['/mesh_state/position'] == list(ifc.MESH_NAMES)
     assert names['/clutch_engaged/position'] == ['clutch_in', 'clutch_out']
 
 
@@ -1060,7 +1060,7 @@ def test_a_bag_of_a_sim_that_ran_before_the_recorder_starts_at_its_first_sim_sta
     ex.add_node(rec)
     try:
         assert spin_until(ex, lambda: set(ALL_SIM_TOPICS) <= set(rec.topics)
-                          and rec.topics[I.DIAGNOSTICS].count >= 3, TIMEOUT), rec.topics
+                          and rec.topics[ifc.DIAGNOSTICS].count >= 3, TIMEOUT), rec.topics
         assert rec._timeline.sim_now is None     # only /diagnostics so far: no sim time known
         step(5)
         assert spin_until(ex, lambda: rec.topics['/joint_states'].count >= 5, TIMEOUT)
@@ -1071,7 +1071,7 @@ def test_a_bag_of_a_sim_that_ran_before_the_recorder_starts_at_its_first_sim_sta
         rec.destroy_node()
         sim.destroy_node()
     raw = raw_messages(tmp_path / 'bag')
-    sim_stamped = [t for topic, t, _, _ in raw if topic in RIG + [I.CLOCK]]
+    sim_stamped = [t for topic, t, _, _ in raw if topic in RIG + [ifc.CLOCK]]
     first = min(sim_stamped)
     assert first >= 2_000_000_000                # the sim had run 2 s
     meta = yaml.safe_load((tmp_path / 'bag' / 'metadata.yaml').read_text())[
@@ -1079,7 +1079,7 @@ def test_a_bag_of_a_sim_that_ran_before_the_recorder_starts_at_its_first_sim_sta
     start = meta['starting_time']['nanoseconds_since_epoch']
     assert abs(start - first) <= 10_000_000      # within one tick (1000 steps of 1e-5 s)
     assert meta['duration']['nanoseconds'] <= 6 * 10_000_000
-    diag = [(t, pub) for topic, t, pub, _ in raw if topic == I.DIAGNOSTICS]
+    diag = [(t, pub) for topic, t, pub, _ in raw if topic == ifc.DIAGNOSTICS]
     assert len(diag) >= 3 and all(t >= start for t, _ in diag)
     assert summary['start_time_s'] == start / 1e9
     assert [t for _, t, _, _ in raw] == sorted(t for _, t, _, _ in raw)
