@@ -38,8 +38,9 @@ from typing import Sequence
 from ..common.files import check_writable, os_error_text
 from ..model.params import ParameterError
 from ..study.cases import build_cases
-from ..study.figures import FIGURES, make_figures
+from ..study.figures import FIGURES, make_figures, make_orbit_figures
 from ..study.linear import excitation_transfer
+from ..study.orbit_cases import run_orbits
 from ..study.report import DOC_NAME, write_report
 from ..study.study import Study, run_cases, select_cases
 from ..sweep.grid import PAPER, STUDY_QUICK, sweep_plan
@@ -165,6 +166,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             names = set(prev['cases'])
             cases = [c for c in build_cases() if c.name in names]
             status = {n: prev['cases'][n] for n in names}
+            status['__orbits__'] = prev.get('orbits', {})    # the branches' files, popped in _run
             timing = prev.get('timing', {})
             command = prev.get('command', [PROG])
         else:
@@ -211,11 +213,18 @@ def _run(args, out, jobs, cluster, settings, cases, figs, status, timing, comman
             err.write(f'{PROG}: error: cluster: {exc}; the CSVs of the cases that finished are '
                       f'in {out}, no page written\n')
             return EXIT_CLUSTER_LOST
+        t_orb = time.monotonic()
+        status['__orbits__'] = run_orbits(cases, settings, out,
+                                          lambda msg: err.write(f'{PROG}: {msg}\n'))
+        timing['orbits_wall_s'] = time.monotonic() - t_orb
 
+    orbit_status = status.pop('__orbits__', {})
     study = Study(cases, settings, out)
     study.load(status)
+    study.load_orbits(orbit_status)
     claims = study.evaluate()
     pngs = make_figures(study, figs)
+    orbit_pngs = make_orbit_figures(study)
     # the excitation runs at the shaft frequency, fm/50
     f_lo, f_hi = settings['f_start'] / 50, settings['f_stop'] / 50
     transfer = {f'{cfg}_{side}': excitation_transfer(cfg, side, f_lo, f_hi)
@@ -224,7 +233,8 @@ def _run(args, out, jobs, cluster, settings, cases, figs, status, timing, comman
     if not args.report_only:
         timing['total_wall_s'] = time.monotonic() - t_all
     write_report(study, claims, command=command, figs=figs, pngs=pngs, timing=timing,
-                 transfer=transfer, doc_copy=Path(args.doc) if args.doc else None)
+                 transfer=transfer, doc_copy=Path(args.doc) if args.doc else None,
+                 orbit_pngs=orbit_pngs)
 
     v: dict[str, int] = {}
     for c in claims:

@@ -10,13 +10,15 @@ from .cases import HALF_BACKLASH_UM, KC_CI_CO, ZETA_C, backlash_case, inertia_ca
     inertia_cases, kc_case, zc_case
 from .claims_base import HOLDS, NA, NOT, PARTLY, Claim, band_s, family_change, frac, \
     lower_verdict, um
-from .claims_configs import (c_cb_disp, c_cb_lower, c_cb_narrower, c_cb_shift, c_cb_steady,
-                             c_cico_lower, c_cico_other_side, c_jumps, c_kink, c_multiple,
-                             c_nc_disp, c_nc_exc_same, c_nc_unsteady, c_primary, c_softening)
+from .claims_configs import (c_cb_disp, c_cb_lower, c_cb_narrower, c_cb_shift, c_cico_lower,
+                             c_jumps, c_kink, c_nc_disp, c_nc_exc_same, c_softening)
 from .claims_parametric import (c_cb_backlash, c_cb_disp_driver_vs_load, c_cb_inertia_disp,
-                                c_cb_inertia_steady, c_cb_j10_superharmonic, c_cb_no_backside,
-                                c_kc, c_kc_cico, c_nc_b5, c_nc_backlash, c_nc_inertia_disp,
-                                c_nc_inertia_dominant, c_nc_inertia_shift, c_zc)
+                                c_cb_no_backside, c_kc_cico, c_nc_b5, c_nc_backlash,
+                                c_nc_inertia_disp, c_nc_inertia_dominant, c_nc_inertia_shift,
+                                c_zc)
+from .claims_response import (c_cb_inertia_steady_classes, c_cb_j10_superharmonic_orders,
+                              c_cb_steady_classes, c_cico_other_side_classes, c_kc_classes,
+                              c_multiple_orders, c_nc_unsteady_classes, c_primary_orbit)
 from .measures import count_lower
 
 
@@ -112,20 +114,20 @@ CLAIMS = [
     Claim('C2', 'Fig 3', 'NC without excitation shows jump phenomena.', ('NC_none',), c_jumps,
           'NC jump phenomena'),
     Claim('C3', 'Fig 3', 'NC without excitation shows multiple resonances.', ('NC_none',),
-          c_multiple, 'NC multiple resonances'),
+          c_multiple_orders, 'NC multiple resonances'),
     Claim('C4', 'Fig 3', 'NC without excitation shows a kink (onset of contact loss).',
           ('NC_none',), c_kink, 'NC kink at contact loss'),
     Claim('C5', 'Fig 3 / sec 3', 'Primary resonance at fm ≈ fn ≈ 2700 Hz; the calculated '
-          'natural frequency is around 2700 Hz.', ('NC_none',), c_primary,
+          'natural frequency is around 2700 Hz.', ('NC_none',), c_primary_orbit,
           'primary resonance ≈ 2700 Hz'),
     Claim('C6', 'Fig 4', 'NC with driver excitation: magnitude and overlap frequency range almost '
           'the same as without excitation.', ('NC_none', 'NC_driver'), c_nc_exc_same,
           'NC driver ≈ NC none'),
     Claim('C7', 'Fig 4', 'NC with driver excitation: unsteady responses with repeated jumps over '
           'the overlap range, in both sweep directions, due to the excitation.',
-          ('NC_none', 'NC_driver'), c_nc_unsteady('driver'), 'NC driver exc. unsteady'),
+          ('NC_none', 'NC_driver'), c_nc_unsteady_classes('driver'), 'NC driver exc. unsteady'),
     Claim('C8', 'Fig 4', 'The same trends with excitation at the output shaft (NC, load '
-          'excitation unsteady).', ('NC_none', 'NC_load'), c_nc_unsteady('load'),
+          'excitation unsteady).', ('NC_none', 'NC_load'), c_nc_unsteady_classes('load'),
           'NC load exc. unsteady'),
     Claim('C9', 'Fig 5', 'NC: the gear keeps a forward displacement that increases with time; the '
           'total displacement is very small.', ('NC_none', 'NC_driver'), c_nc_disp,
@@ -138,7 +140,7 @@ CLAIMS = [
           c_cb_disp, 'CB displacement growing, > NC'),
     Claim('C12', 'Fig 6', 'CB: steady DTE over the overlap range, without repeated jumps, in every '
           'excitation condition (the clutch mitigates the excitation).', ('CB_driver',),
-          c_cb_steady, 'CB steady, no repeated jumps'),
+          c_cb_steady_classes, 'CB steady, no repeated jumps'),
     Claim('C13', 'Fig 6', 'CB: the overlap range is narrower with excitation than without.',
           ('CB_none', 'CB_driver'), c_cb_narrower, 'CB band narrower with excitation'),
     Claim('C14', 'Fig 7', 'With driver excitation the ODTE is lower with CB than with NC over the '
@@ -149,7 +151,7 @@ CLAIMS = [
           'CI/CO reduce ODTE'),
     Claim('C16', 'Fig 8', 'CI and CO are unsteady over the overlap range when the excitation is '
           'on the other side of the installed clutch.',
-          ('CI_driver', 'CI_load', 'CO_driver', 'CO_load'), c_cico_other_side,
+          ('CI_driver', 'CI_load', 'CO_driver', 'CO_load'), c_cico_other_side_classes,
           'CI/CO unsteady, other-side excitation'),
     Claim('C17', 'Fig 8', 'The clutch dynamics dominate the gear installed near the clutch.',
           ('CI_driver',), c_not_assessed(
@@ -170,11 +172,12 @@ CLAIMS = [
           c_nc_inertia_dominant, 'NC dominated by load inertia'),
     Claim('C21', 'Fig 10', 'CB: no unsteady behaviour over the overlap range, and the range does '
           'not shift much with the load inertia.',
-          tuple(inertia_cases('CB', 'driver') + inertia_cases('CB', 'load')), c_cb_inertia_steady,
+          tuple(inertia_cases('CB', 'driver') + inertia_cases('CB', 'load')),
+          c_cb_inertia_steady_classes,
           'CB steady, band fixed vs inertia'),
     Claim('C22', 'Fig 10', 'CB: at a load inertia ratio of ten the ODTE increases dominantly at '
           'the 2nd superharmonic frequency.', ('CB_driver', inertia_case('CB', 'driver', 10.0)),
-          c_cb_j10_superharmonic, 'CB 10x inertia: superharmonic rise'),
+          c_cb_j10_superharmonic_orders, 'CB 10x inertia: superharmonic rise'),
     Claim('C23', 'Fig 10', 'CB: the gear displacement increases considerably in specific '
           'frequency ranges, especially at a high load ratio.',
           tuple(inertia_cases('CB', 'driver') + inertia_cases('CB', 'load')) + ('NC_driver',),
@@ -196,7 +199,7 @@ CLAIMS = [
           'CB no double-side contact at b=5 µm'),
     Claim('C29', 'Fig 12', 'CB: above a specific clutch stiffness the response loses its typical '
           'nonlinear behaviour and becomes very unsteady (impulsive clutch torque); keep the '
-          'stiffness below it.', ('CB_driver', kc_case('CB', 1000.0)), c_kc,
+          'stiffness below it.', ('CB_driver', kc_case('CB', 1000.0)), c_kc_classes,
           'CB unsteady above a clutch stiffness'),
     Claim('C30', 'Fig 12', 'The clutch-stiffness trends are similar under CI and CO.',
           ('CI_driver', 'CO_driver', 'CB_driver', kc_case('CI', KC_CI_CO),

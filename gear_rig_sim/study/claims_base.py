@@ -78,6 +78,14 @@ class Ctx:
     def status(self, n: str) -> dict:
         return self.study.results.get(self.name(n), {'status': 'not run'})
 
+    def orbit(self, n: str):
+        """The case's continuation branch (a ContinuationResult), or None."""
+        return getattr(self.study, 'orbits', {}).get(self.name(n))
+
+    def analysed(self, *names: str) -> bool:
+        """True when every case's CSV carries the response-analysis columns."""
+        return all(self.m(n).get('analysis') for n in names)
+
 
 @dataclass
 class Claim:

@@ -339,3 +339,24 @@ def make_figures(study: Study, figs: list[str]) -> dict[str, str]:
         plt.close(fig)
         out[key] = path.name
     return out
+
+
+def make_orbit_figures(study: Study) -> dict[str, str]:
+    """The response diagrams of the traced branches (``orbits.output.plot``: stable solid,
+    unstable dashed, special points marked) over the case's up and down sweep points; returns
+    figure key -> PNG file name."""
+    from ..orbits import output as orbit_output
+    from .orbit_cases import ORBIT_FIGURES
+
+    out = {}
+    for key, (case, title) in ORBIT_FIGURES.items():
+        res = study.orbits.get(case)
+        if res is None:
+            continue
+        rows = study.results.get(case, {}).get('rows') or None
+        path = study.out / f'{key}.png'
+        f = [r[res.column] for r in res.rows]
+        reach = f'branch {min(f):.0f}–{max(f):.0f} Hz, stop: {res.stop_reason}' if f else ''
+        orbit_output.plot(res, path, sweep_rows=rows, title=f'{title} ({reach})')
+        out[key] = path.name
+    return out

@@ -225,6 +225,14 @@ def analyse_case(rows: list[dict], values: dict, settings: dict) -> dict:
         m['primary_up_edge_jump'] = edge_jump(br['up']['jumps'], primary['hi_hz'], ratio)
         m['primary_down_edge_jump'] = edge_jump(br['down']['jumps'], primary['lo_hz'], ratio)
     m['peak_odte_m'] = max((b.get('peak_odte_m', 0.0) for b in br.values()), default=0.0)
+    # response classes (whole sweep and overlap band) and the order lines' resonance peaks,
+    # when the CSV carries the analysis columns
+    m['analysis'] = has_analysis(rows)
+    if m['analysis']:
+        m['classes'] = class_census(rows)
+        m['band_classes'] = class_census(rows, primary['lo_hz'], primary['hi_hz']) if primary \
+            else None
+        m['order_resonances'] = order_peaks(rows, fn, ratio)
 
     def col(k):
         return np.array([r[k] for r in ok], dtype=float)
@@ -283,3 +291,162 @@ def max_log_change(rows_a, rows_b) -> float:
 
 def steps_between(f1, f2, ratio) -> int:
     return int(round(abs(math.log(f1 / f2)) / math.log(ratio)))
+
+
+# ------------------------------------------------ response classes and order amplitudes
+
+#: the classes that are not periodic: the study's "unsteady"
+NOT_PERIODIC = ('quasi-periodic', 'chaotic')
+#: a sweep direction is unsteady over a band with at least this many non-periodic points (one
+#: isolated point could be a slow transient caught by the section)
+UNSTEADY_MIN_POINTS = 2
+#: a resonance peak of an order line: a local maximum this factor above the higher of the two
+#: lowest points that separate it from a higher peak (its topographic prominence), on one
+#: sweep direction
+PEAK_PROMINENCE = 1.5
+#: peaks of different order lines within this many grid steps are one resonance
+PEAK_MERGE_STEPS = 2
+#: an order line counts only where it exceeds this fraction of the case's largest order
+#: amplitude: below it a line is leakage or the numerical floor (the 0.5 order of a period-1
+#: response reads 1e-17..1e-8 m), and its wiggles are no resonance
+ORDER_FLOOR = 0.01
+#: the order lines (mesh orders) and their CSV columns
+ORDER_COLUMNS = {0.5: 'amp_mesh_order_0p5_m', 1.0: 'amp_mesh_order_1_m',
+                 2.0: 'amp_mesh_order_2_m', 3.0: 'amp_mesh_order_3_m'}
+
+
+def has_analysis(rows) -> bool:
+    """True when the rows carry the analysis columns (a CSV written with the analysis)."""
+    return bool(rows) and 'response_class' in rows[0]
+
+
+def class_kind(cls: str) -> str:
+    """'steady' (period-1), 'subharmonic' (period-n, n > 1: steady, but repeating only every n
+    forcing periods), 'unsteady' (quasi-periodic, chaotic) or 'undetermined'."""
+    if cls == 'period-1':
+        return 'steady'
+    if cls.startswith('period-'):
+        return 'subharmonic'
+    if cls in NOT_PERIODIC:
+        return 'unsteady'
+    return 'undetermined'
+
+
+def _in_band(f, lo, hi) -> bool:
+    return lo is None or lo * (1 - 1e-9) <= f <= hi * (1 + 1e-9)
+
+
+def class_census(rows, lo=None, hi=None) -> dict:
+    """The response classes of each sweep direction over [lo, hi] (all points when lo is None):
+    per direction the counts by class, the points, the non-periodic and the subharmonic points
+    (their frequencies), the undetermined points, and whether the direction is unsteady
+    (at least UNSTEADY_MIN_POINTS non-periodic points). Fault rows are left out."""
+    out: dict[str, Any] = {}
+    for d in ('up', 'down'):
+        pts = sorted((r for r in rows if r['direction'] == d and r.get('status', 'ok') == 'ok'
+                      and _in_band(r['mesh_frequency_hz'], lo, hi)),
+                     key=lambda r: r['mesh_frequency_hz'])
+        counts: dict[str, int] = {}
+        by_kind: dict[str, list[float]] = {'steady': [], 'subharmonic': [], 'unsteady': [],
+                                           'undetermined': []}
+        for r in pts:
+            c = r.get('response_class', '') or 'undetermined'
+            counts[c] = counts.get(c, 0) + 1
+            by_kind[class_kind(c)].append(float(r['mesh_frequency_hz']))
+        out[d] = {'points': len(pts), 'counts': dict(sorted(counts.items())),
+                  'unsteady_points': len(by_kind['unsteady']),
+                  'unsteady_hz': by_kind['unsteady'],
+                  'subharmonic_points': len(by_kind['subharmonic']),
+                  'subharmonic_hz': by_kind['subharmonic'],
+                  'undetermined_points': len(by_kind['undetermined']),
+                  'undetermined_hz': by_kind['undetermined'],
+                  'unsteady': len(by_kind['unsteady']) >= UNSTEADY_MIN_POINTS}
+    out['unsteady'] = out['up']['unsteady'] or out['down']['unsteady']
+    out['unsteady_both'] = out['up']['unsteady'] and out['down']['unsteady']
+    out['band_hz'] = [lo, hi] if lo is not None else None
+    return out
+
+
+def order_line(rows, direction, order):
+    """(freqs, amplitude) of one order line on one sweep direction, in increasing frequency."""
+    return branch(rows, direction, ORDER_COLUMNS[order])
+
+
+def _prominent_peaks(v, factor):
+    """Indices of the interior local maxima of v (> 0) whose prominence (peak over the higher
+    of the lowest points on either side before a higher value) is at least ``factor``."""
+    out = []
+    for i in range(1, len(v) - 1):
+        if not (v[i] > 0 and v[i] >= v[i - 1] and v[i] > v[i + 1]):
+            continue
+        lo_l, j = v[i], i - 1
+        while j >= 0 and v[j] <= v[i]:
+            lo_l = min(lo_l, v[j])
+            j -= 1
+        lo_r, j = v[i], i + 1
+        while j < len(v) and v[j] <= v[i]:
+            lo_r = min(lo_r, v[j])
+            j += 1
+        base = max(lo_l, lo_r)
+        if base > 0 and v[i] / base >= factor:
+            out.append((i, float(v[i] / base)))
+    return out
+
+
+def order_peaks(rows, fn, ratio, orders=(0.5, 1.0, 2.0, 3.0), factor=PEAK_PROMINENCE) -> dict:
+    """Resonance peaks of the order amplitudes, per sweep direction.
+
+    Each order line, raised to the floor (ORDER_FLOOR of the largest order amplitude of the
+    case, both directions), gives its prominent interior maxima (:func:`_prominent_peaks`),
+    then merged across
+    the order lines: peaks within PEAK_MERGE_STEPS grid steps are one resonance, named after
+    the order whose peak is the most prominent there. A resonance gives its mesh frequency, its
+    order k, the DTE frequency k fm and k fm / fn, the amplitude and the prominence.
+    """
+    top = max([float(np.nanmax(order_line(rows, d, o)[1])) for d in ('up', 'down')
+               for o in orders if len(order_line(rows, d, o)[1])] or [0.0])
+    floor = ORDER_FLOOR * top
+    out: dict[str, Any] = {'floor_m': floor}
+    for d in ('up', 'down'):
+        peaks = []
+        for o in orders:
+            f, v = order_line(rows, d, o)
+            v = np.where(np.isfinite(v), np.maximum(v, floor), floor)
+            for i, prom in _prominent_peaks(v, factor):
+                peaks.append({'order': o, 'fm_hz': float(f[i]), 'amp_m': float(v[i]),
+                              'dte_hz': float(o * f[i]), 'dte_over_fn': float(o * f[i] / fn),
+                              'prominence': prom})
+        peaks.sort(key=lambda p: p['fm_hz'])
+        groups: list[list[dict]] = []
+        for p in peaks:
+            if groups and steps_between(p['fm_hz'], groups[-1][-1]['fm_hz'], ratio) \
+                    <= PEAK_MERGE_STEPS:
+                groups[-1].append(p)
+            else:
+                groups.append([p])
+        res = []
+        for g in groups:
+            best = max(g, key=lambda p: p['prominence'])
+            res.append(dict(best, lines=sorted({p['order'] for p in g})))
+        out[d] = {'peaks': peaks, 'resonances': res}
+    return out
+
+
+def order_ratio(rows_a, rows_b, order, lo=None, hi=None, floor=0.0) -> dict:
+    """The largest ratio a/b of one order line at common points (both directions), within
+    [lo, hi] and anywhere; points where both amplitudes are below ``floor`` are left out (the
+    ratio of two lines at the numerical floor means nothing)."""
+    best_in, best_all = (0.0, None), (0.0, None)
+    col = ORDER_COLUMNS[order]
+    for d in ('up', 'down'):
+        f, a, b = paired(rows_a, rows_b, d, col)
+        for x, va, vb in zip(f, a, b):
+            if not (vb > 0 and max(va, vb) >= floor):
+                continue
+            r = float(va / vb)
+            if r > best_all[0]:
+                best_all = (r, float(x))
+            if _in_band(x, lo, hi) and r > best_in[0]:
+                best_in = (r, float(x))
+    return {'ratio_in_window': best_in[0], 'at_hz_in_window': best_in[1],
+            'ratio_max': best_all[0], 'at_hz': best_all[1]}

@@ -22,7 +22,10 @@ from .cases import (B_NOM_UM, HALF_BACKLASH_UM, KC_CI_CO, KC_MULTIPLES, LOAD_INE
                     READINGS, ZETA_C, ZETA_C_NOM, backlash_case, fmt_num, zc_case)
 from .claims_base import (BARELY_EDGES, BARELY_PEAK, ENTIRE_RANGE, HOLDS, NA, NOT, PARTLY,
                           SAME_EDGES, SAME_PEAK, band_s, hz, rad, um)
-from .measures import REVERSAL_RATIO, max_log_change, paired
+from .claims_response import PEAK_AT_FN_TOL, SUPER_WINDOW
+from .measures import (ORDER_FLOOR, PEAK_MERGE_STEPS, PEAK_PROMINENCE, REVERSAL_RATIO,
+                       UNSTEADY_MIN_POINTS, max_log_change, paired)
+from .orbit_cases import ORBIT_CASES, covered_range, stable_runs
 
 if TYPE_CHECKING:
     from .study import Study
@@ -94,8 +97,22 @@ def render_markdown(study: Study, claims: list[dict], info: dict) -> str:
         same = [a['reading'] for a in c['alternatives'] if a['verdict'] == c['verdict']]
         if same:
             alts = (alts + '; ' if alts else '') + 'same under ' + ', '.join(same)
-        L.append(f'| {c["id"]} | {c["where"]} | {_md_escape(c["short"])} | **{c["verdict"]}** | '
-                 f'{alts or "–"} |')
+        prev = (c.get('numbers') or {}).get('previous')
+        was = f' (was *{prev["verdict"]}*)' if prev and prev['verdict'] != c['verdict'] else ''
+        L.append(f'| {c["id"]} | {c["where"]} | {_md_escape(c["short"])} | **{c["verdict"]}**'
+                 f'{was} | {alts or "–"} |')
+    changed = [c for c in claims if (c.get('numbers') or {}).get('previous')
+               and c['numbers']['previous']['verdict'] != c['verdict']]
+    judged = [c['id'] for c in claims if (c.get('numbers') or {}).get('previous')]
+    if judged:
+        L.append('')
+        L.append(f'Judged by the response classes, the order amplitudes and the periodic orbits '
+                 f'(see *How it is measured*): {", ".join(judged)}. Against the previous '
+                 f'criteria (the ODTE curve alone), '
+                 + (f'{len(changed)} verdict(s) change: ' + '; '.join(
+                     f'{c["id"]} {c["numbers"]["previous"]["verdict"]} → {c["verdict"]}'
+                     for c in changed) if changed else 'no verdict changes')
+                 + '; each claim\'s section says why.')
     L.append('')
     L.append('## How it is measured')
     L.append('')
@@ -124,6 +141,33 @@ def render_markdown(study: Study, claims: list[dict], info: dict) -> str:
              f'multi-valued interval and counts reversals over the whole sweep. A case is '
              f'unsteady when either direction is. The point-to-point roughness (RMS of the second '
              f'difference of ln ODTE) is quoted beside it.')
+    L.append(f'* **Response class** of a point (`response_class`, docs/analysis.md): from a '
+             f'Poincaré section at the forcing period, period-1, period-n, quasi-periodic, '
+             f'chaotic (largest Lyapunov exponent λT > 0.01 per period) or undetermined (not '
+             f'periodic but still converging). **Unsteady** (the claims C7, C8, C12, C16, C21, '
+             f'C29/C36) is now judged by class: a sweep direction is unsteady over a band when '
+             f'at least {UNSTEADY_MIN_POINTS} of its points there are quasi-periodic or chaotic. '
+             f'A period-n point (n > 1) is steady but subharmonic and is counted apart; '
+             f'undetermined points are counted apart too. The ODTE criterion above is kept as '
+             f'the *previous criterion* and its verdict is quoted beside the new one.')
+    L.append(f'* **Order amplitudes** (`amp_mesh_order_*_m`): the DTE amplitude at 0.5, 1, 2 '
+             f'and 3 × fm on whole shaft revolutions. A **resonance** (C3) is a peak of an order '
+             f'line on one sweep direction that stands ×{PEAK_PROMINENCE:g} above the lowest '
+             f'points separating it from a higher one (its prominence), with the line raised to '
+             f'a floor of {100 * ORDER_FLOOR:g} % of the case\'s largest order amplitude (below '
+             f'it a line is leakage); peaks of several lines within {PEAK_MERGE_STEPS} grid '
+             f'steps are one resonance, named after the most prominent line. The '
+             f'**superharmonic rise** (C22) is the ratio, 10x against 1x load inertia at the '
+             f'same point, of the 2x line within fn/2 × or ÷ {SUPER_WINDOW:g} (the 3x line '
+             f'within fn/3 likewise), against the largest ratio of any line anywhere.')
+    L.append(f'* **Periodic orbits** (docs/orbits.md): the period-1 branch of a case from '
+             f'pseudo-arclength continuation over the sweep range, with Floquet stability and '
+             f'its folds, period doublings, Neimark-Sacker and grazing points. For the unsteady '
+             f'and repeated-jump claims the page says whether a stable period-1 orbit exists at '
+             f'every frequency of the band (the branch\'s `stable` column), and where none does, '
+             f'which special point ends the stable stretch. Only the part of the band the branch '
+             f'reaches is judged. C5 takes the resonance peak as the largest ODTE along the '
+             f'branch and holds "fm ≈ fn" within ±{100 * PEAK_AT_FN_TOL:.0f} % of fn.')
     L.append(f'* **"Over the entire range" / "lower"**: the fraction of grid points, both sweep '
              f'directions, where one case\'s ODTE is below the other\'s at the same frequency and '
              f'direction; holds at ≥ {100 * ENTIRE_RANGE:.0f} %, does not hold below 50 % in '
@@ -164,11 +208,17 @@ def render_markdown(study: Study, claims: list[dict], info: dict) -> str:
         L.append('')
         L.append(f'*Rig:* {c["evidence"]}')
         L.append('')
+        prev = (c.get('numbers') or {}).get('previous')
+        if prev:
+            L.append(f'*Previous criterion* ({prev["criterion"]}): **{prev["verdict"]}**. '
+                     f'{prev["evidence"]}')
+            L.append('')
         for a in c['alternatives']:
             L.append(f'* *Other reading — {a["title"]}* (`{a["reading"]}`): **{a["verdict"]}**. '
                      f'{a["evidence"]}')
         if c['alternatives']:
             L.append('')
+    L.extend(orbit_section(study, info))
     L.append('## Other readings of the modelling choices')
     L.append('')
     for rd in READINGS:
@@ -196,14 +246,16 @@ def render_markdown(study: Study, claims: list[dict], info: dict) -> str:
     L.append('## Cases')
     L.append('')
     L.append('| case | overrides | status | overlap band | jumps up/down | peak ODTE up / down | '
-             'back-side pts | clutch disengaged pts (in/out) | max \\|θ1 − θ1,static\\| |')
-    L.append('|---|---|---|---|---|---|---|---|---|')
+             'back-side pts | clutch disengaged pts (in/out) | max \\|θ1 − θ1,static\\| | '
+             'response classes (both sweeps) |')
+    L.append('|---|---|---|---|---|---|---|---|---|---|')
     for name, r in study.results.items():
         ov = ', '.join(f'{k}={v:g}' if isinstance(v, float) else f'{k}={v}'
                        for k, v in study.cases[name].values.items())
         m = r['metrics']
         if not m:
-            L.append(f'| `{name}` | {ov} | {r["status"]}: {_md_escape(r["reason"])} | | | | | | |')
+            L.append(f'| `{name}` | {ov} | {r["status"]}: {_md_escape(r["reason"])} | | | | | | '
+                     '| |')
             continue
         b = m['branches']
         stat = r['status'] + (f' ({len(m["faults"])} fault)' if m['faults'] else '')
@@ -214,7 +266,7 @@ def render_markdown(study: Study, claims: list[dict], info: dict) -> str:
                  f' / {um(b["down"].get("peak_odte_m", float("nan")))} at '
                  f'{hz(b["down"].get("peak_hz", float("nan")))} | {m["backside_points"]} | '
                  f'{m["clutch_in_disengaged_points"]}/{m["clutch_out_disengaged_points"]} | '
-                 f'{rad(m["gear1_maxabs_rad"])} |')
+                 f'{rad(m["gear1_maxabs_rad"])} | {_classes_cell(m)} |')
     L.append('')
     L.append('## What the model does that the paper does not describe')
     L.append('')
@@ -222,6 +274,62 @@ def render_markdown(study: Study, claims: list[dict], info: dict) -> str:
         L.append(f'* {line}')
     L.append('')
     return '\n'.join(L)
+
+
+def _classes_cell(m: dict) -> str:
+    if not m.get('analysis'):
+        return '–'
+    tot: dict[str, int] = {}
+    for d in ('up', 'down'):
+        for k, v in m['classes'][d]['counts'].items():
+            tot[k] = tot.get(k, 0) + v
+    return ', '.join(f'{k} {v}' for k, v in sorted(tot.items()))
+
+
+def orbit_section(study: Study, info: dict) -> list[str]:
+    """The traced branches: what each covers, why it stopped, its special points."""
+    orbits = getattr(study, 'orbits', {})
+    st = getattr(study, 'orbit_status', {})
+    if not orbits and not st:
+        return []
+    L = ['## Periodic orbits', '']
+    L.append('Continuation branches (`orbits.continue_branch`, period-1 orbits of the forcing '
+             'period T: 1/fm without excitation, 50/fm with it) over the sweep range, written '
+             f'as `<case>_orbits.csv` and `.json` beside the CSVs in `{info["out"]}`. The '
+             'response diagrams '
+             + ', '.join(f'`{p}`' for p in info.get('orbit_pngs', {}).values())
+             + ' draw each branch (stable solid, unstable dashed, special points marked) over '
+             'the case\'s up and down sweep points.')
+    L.append('')
+    L.append('| case | points | frequencies reached | stop | stable stretches | special points |')
+    L.append('|---|---|---|---|---|---|')
+    for name in ORBIT_CASES:
+        if name in orbits:
+            res = orbits[name]
+            rng = covered_range(res)
+            runs = stable_runs(res)
+            sps = '; '.join(f'{sp["kind"]}{" " + sp["edge"] if sp["kind"] == "grazing" else ""}'
+                            f' {float(sp[res.column]):.1f} Hz'
+                            for sp in sorted(res.special_points,
+                                             key=lambda x: float(x[res.column])))
+            L.append(f'| {name} | {len(res.rows)} | {band_s(rng)} | {res.stop_reason} | '
+                     + ', '.join(band_s([r['lo_hz'], r['hi_hz']]) for r in runs)
+                     + f' | {sps or "none"} |')
+        elif name in st:
+            L.append(f'| {name} | – | – | {st[name]["status"]}: '
+                     f'{_md_escape(st[name].get("reason", ""))} | | |')
+    L.append('')
+    excited = [n for n in orbits if study.cases[n].values.get('excitation', 'none') != 'none']
+    if excited:
+        L.append('With excitation the branches stop early — the known limit of the continuation '
+                 '(docs/orbits.md, Limits): over a forcing period of 50 mesh periods the '
+                 'multipliers are tiny except in a very narrow band at a fold, and the branch '
+                 'does not pass it. '
+                 + '; '.join(f'{n}: reached {band_s(covered_range(orbits[n]))} '
+                             f'({orbits[n].stop_reason})' for n in excited)
+                 + '. The verdicts use these branches only over the frequencies they reach.')
+        L.append('')
+    return L
 
 
 def observations(study: Study) -> list[str]:
@@ -316,21 +424,24 @@ def _jsonable(x):
 
 def write_report(study: Study, claims: list[dict], *, command: list[str], figs: list[str],
                  pngs: dict[str, str], timing: dict, transfer: dict,
-                 doc_copy: Path | None = None) -> None:
+                 doc_copy: Path | None = None, orbit_pngs: dict[str, str] | None = None) -> None:
     """Write ``results.json`` and the page into ``study.out`` (and the page to ``doc_copy``)."""
     counts: dict[str, int] = {}
     for r in study.results.values():
         counts[r['status']] = counts.get(r['status'], 0) + 1
     info = {'command': command, 'date': _dt.date.today().isoformat(), 'timing': timing,
-            'status_counts': counts, 'out': str(study.out), 'transfer': transfer}
+            'status_counts': counts, 'out': str(study.out), 'transfer': transfer,
+            'orbit_pngs': orbit_pngs or {}}
     doc = render_markdown(study, claims, info)
     settings = study.settings
     results = {
         'settings': settings, 'paper_settings': is_paper_settings(settings),
         'command': command, 'figures_requested': figs, 'figures': pngs, 'timing': timing,
         'cases': {n: {'status': r['status'], 'reason': r['reason'], 'csv': r['csv'],
+                      'side': r.get('side'),
                       'overrides': study.cases[n].values, 'group': study.cases[n].group,
                       'metrics': r['metrics']} for n, r in study.results.items()},
+        'orbits': getattr(study, 'orbit_status', {}), 'orbit_figures': orbit_pngs or {},
         'claims': claims, 'excitation_transfer': transfer,
         'definitions': {'jump_ratio': JUMP_RATIO, 'band_tolerance': BAND_TOLERANCE,
                         'reversal_ratio': REVERSAL_RATIO, 'entire_range': ENTIRE_RANGE,

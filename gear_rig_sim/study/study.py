@@ -13,8 +13,10 @@ from typing import Callable
 
 from ..common.files import atomic_write
 from ..model.params import ParameterError, model_defaults
+from ..response.point import AnalysisSettings
+from ..response.sidefile import write_side_file
 from ..sweep.grid import sweep_plan
-from ..sweep.results import read_csv, write_csv
+from ..sweep.results import CSV_COLUMNS_WITH_ANALYSIS, read_csv, write_csv
 from ..scale.backend import Cluster, TaskError, run_tasks
 from ..sweep.runner import SweepSpec, run_case
 from .cases import READINGS, Case, build_cases
@@ -22,6 +24,7 @@ from .claims import CLAIMS
 from .claims_base import NA, Ctx
 from .figures import FIGURES, figure_key
 from .measures import analyse_case
+from .orbit_cases import read_orbits
 
 
 def select_cases(only: list[str]) -> tuple[list[Case], list[str]]:
@@ -40,11 +43,21 @@ def select_cases(only: list[str]) -> tuple[list[Case], list[str]]:
     return [c for c in cases if c.name in need], figs
 
 
+def _write_side(path: Path, rows: list[dict], side: list[dict], spec: SweepSpec) -> str:
+    """The case's analysis side file (spectra and Poincare sections); returns its name."""
+    model = spec.check()
+    atomic_write(path, lambda p: write_side_file(p, rows, side, spec.analysis,
+                                                 model.values['gear1_teeth'], model.dt))
+    return path.name
+
+
 def run_cases(cases: list[Case], settings: dict, out: Path, jobs: int | None,
               log: Callable[[str], None], cluster: Cluster | None = None,
               progress_stream=None) -> tuple[dict, dict]:
-    """Sweep every case up and down (on ``jobs`` processes, or as Dask tasks on ``cluster``) and
-    write ``out/<case>.csv`` as each case arrives.
+    """Sweep every case up and down (on ``jobs`` processes, or as Dask tasks on ``cluster``),
+    with the response analysis (``AnalysisSettings()``) in the sweep loop, and write
+    ``out/<case>.csv`` (with the analysis columns) and its side file ``out/<case>_spectra.npz``
+    as each case arrives.
 
     A case the parameter check refuses (a clutch stiffness beyond the dt limit) is a result, not
     an error: it is recorded as refused with the reason; a case that raised where it ran is
@@ -54,7 +67,8 @@ def run_cases(cases: list[Case], settings: dict, out: Path, jobs: int | None,
     status: dict[str, dict] = {}
     specs, runnable = [], []
     for c in cases:
-        spec = SweepSpec(values=dict(c.values), label=c.name, **settings)
+        spec = SweepSpec(values=dict(c.values), label=c.name, analysis=AnalysisSettings(),
+                         **settings)
         try:
             spec.check()
         except ParameterError as exc:
@@ -75,12 +89,15 @@ def run_cases(cases: list[Case], settings: dict, out: Path, jobs: int | None,
             status[c.name] = {'status': 'failed', 'reason': f'{res.kind}: {res.reason}'}
             log(f'{c.name}: failed where it ran: {res.kind}: {res.reason}')
             return
-        rows = res[0]
+        rows, side = res
         path = out / f'{c.name}.csv'
-        atomic_write(path, lambda p: write_csv(rows, p))
+        atomic_write(path, lambda p: write_csv(rows, p, CSV_COLUMNS_WITH_ANALYSIS))
         faults = [r['status'] for r in rows if r.get('status', 'ok') != 'ok']
         status[c.name] = {'status': 'fault' if faults else 'ok', 'csv': path.name,
                           'reason': faults[0] if faults else ''}
+        if side is not None:
+            status[c.name]['side'] = _write_side(out / f'{c.name}_spectra.npz', rows, side,
+                                                 specs[i])
 
     t0 = time.monotonic()
     if specs:
@@ -102,6 +119,8 @@ class Study:
         self.settings = settings
         self.out = out
         self.results: dict[str, dict] = {}
+        self.orbits: dict = {}                  # case -> ContinuationResult (read back)
+        self.orbit_status: dict[str, dict] = {}
 
     def values(self, name: str) -> dict:
         """The full model values of a case: Table 1 with the case's overrides."""
@@ -114,12 +133,19 @@ class Study:
         for name, case in self.cases.items():
             st = status.get(name, {'status': 'not run'})
             entry = {'status': st['status'], 'reason': st.get('reason', ''), 'rows': [],
-                     'metrics': None, 'csv': st.get('csv')}
+                     'metrics': None, 'csv': st.get('csv'), 'side': st.get('side')}
             if st['status'] in ('ok', 'fault'):
                 rows = read_csv(self.out / st['csv'])
                 entry['rows'] = rows
                 entry['metrics'] = analyse_case(rows, self.values(name), self.settings)
             self.results[name] = entry
+
+    def load_orbits(self, status: dict) -> None:
+        """Read back the continuation branch of every case that has one."""
+        self.orbit_status = dict(status)
+        for name, st in status.items():
+            if st.get('status') in ('ok', 'fault') and name in self.cases:
+                self.orbits[name] = read_orbits(self.out, st)
 
     def evaluate(self) -> list[dict]:
         """Every claim under the default reading and, where a reading substitutes one of the
