@@ -240,3 +240,151 @@ def test_a_result_that_cannot_be_written_after_the_run_exits_1_with_one_line(
     err = capsys.readouterr().err.splitlines()
     assert err[-1] == (f'paper_study: error: cannot write {out / "results.json"}: '
                        'No space left on device')
+
+
+# ------------------------------------------------ the response analysis and the orbits
+
+def test_the_csvs_carry_the_analysis_columns_and_a_side_file(study):
+    from gear_rig_sim.response.sidefile import read_side_file
+    from gear_rig_sim.sweep.results import CSV_COLUMNS_WITH_ANALYSIS
+    out, _ = study
+    results = json.loads((out / 'results.json').read_text())
+    ran = [(n, c) for n, c in results['cases'].items() if c['status'] == 'ok']
+    assert ran
+    for name, c in ran:
+        header = (out / c['csv']).read_text().splitlines()[0].split(',')
+        assert header == list(CSV_COLUMNS_WITH_ANALYSIS), name
+        rows = read_csv(out / c['csv'])
+        assert all(re.fullmatch(r'period-\d+|quasi-periodic|chaotic|undetermined',
+                                r['response_class']) for r in rows), name
+        side = read_side_file(out / f'{name}_spectra.npz')
+        assert len(side) == len(rows) and c['side'] == f'{name}_spectra.npz'
+        assert list(side['response_class']) == [r['response_class'] for r in rows]
+    # the metrics of the page come from those columns
+    m = results['cases']['NC_none']['metrics']
+    rows = read_csv(out / 'NC_none.csv')
+    assert m['analysis'] and sum(m['classes']['up']['counts'].values()) == \
+        sum(r['direction'] == 'up' for r in rows)
+
+
+def test_the_orbit_figures_are_real_pngs(study):
+    import matplotlib.image as mpimg
+    from gear_rig_sim.study.orbit_cases import ORBIT_FIGURES
+    out, _ = study
+    results = json.loads((out / 'results.json').read_text())
+    assert sorted(results['orbit_figures']) == sorted(ORBIT_FIGURES)
+    for key, name in results['orbit_figures'].items():
+        w, h = png_size(out / name)
+        assert w >= 600 and h >= 300, (key, w, h)
+        img = mpimg.imread(out / name)
+        assert float(np.std(img[..., :3])) > 0.05, f'{key} is blank'
+        case = ORBIT_FIGURES[key][0]
+        assert results['orbits'][case]['status'] == 'ok'
+        assert (out / results['orbits'][case]['csv']).exists()
+
+
+def classed(classes, f0=1000.0, ratio=1.01):
+    """Up and down rows over one band, with the given classes (in increasing frequency)."""
+    f = [f0 * ratio ** i for i in range(len(classes))]
+    rows = []
+    for d in ('up', 'down'):
+        for x, c in zip(f, classes):
+            rows.append({'direction': d, 'mesh_frequency_hz': x, 'odte_m': 1e-6, 'status': 'ok',
+                         'response_class': c})
+    return rows, f
+
+
+def test_unsteady_by_class_on_hand_made_rows():
+    from gear_rig_sim.study.measures import UNSTEADY_MIN_POINTS, class_census
+    rows, f = classed(['period-1'] * 3 + ['quasi-periodic'] * 4 + ['period-1'] * 3)
+    band = class_census(rows, f[3], f[6])
+    assert band['unsteady'] and band['unsteady_both']
+    assert band['up']['counts'] == {'quasi-periodic': 4}
+    assert band['up']['unsteady_hz'] == pytest.approx(f[3:7])
+    # the same rows over the periodic part only: steady
+    assert not class_census(rows, f[0], f[2])['unsteady']
+    rows, f = classed(['period-1'] * 10)
+    c = class_census(rows)
+    assert not c['unsteady'] and c['up']['counts'] == {'period-1': 10}
+    # period-2 is steady but subharmonic; chaos is unsteady; one stray point is not enough
+    rows, f = classed(['period-1', 'period-2', 'period-2', 'chaotic', 'undetermined'])
+    c = class_census(rows)
+    assert c['up']['subharmonic_points'] == 2 and c['up']['undetermined_points'] == 1
+    assert c['up']['unsteady_points'] == 1 < UNSTEADY_MIN_POINTS and not c['unsteady']
+
+
+def test_multiple_resonances_from_the_order_lines_on_hand_made_rows():
+    from gear_rig_sim.study.measures import order_peaks
+    f = [1000.0 * 1.02 ** i for i in range(40)]
+    a1 = [1e-6 * (1 + 20 * math.exp(-((i - 30) / 2.0) ** 2)) for i in range(40)]
+    a2 = [1e-6 * (1 + 8 * math.exp(-((i - 8) / 2.0) ** 2)) for i in range(40)]
+    rows = []
+    for d in ('up', 'down'):
+        for x, p, q in zip(f, a1, a2):
+            rows.append({'direction': d, 'mesh_frequency_hz': x, 'odte_m': p, 'status': 'ok',
+                         'amp_mesh_order_0p5_m': 1e-15, 'amp_mesh_order_1_m': p,
+                         'amp_mesh_order_2_m': q, 'amp_mesh_order_3_m': 1e-12})
+    res = order_peaks(rows, fn=f[30], ratio=1.02)['up']['resonances']
+    assert [(r['order'], round(r['fm_hz'], 6)) for r in res] == \
+        [(2.0, round(f[8], 6)), (1.0, round(f[30], 6))]
+    assert res[1]['dte_over_fn'] == pytest.approx(1.0)
+
+
+def _direct_gaps(res, lo, hi, n=400):
+    """Frequencies of [lo, hi] where no two consecutive stable period-1 orbits of the branch
+    bracket f: the branch read directly, without the study's measures."""
+    col = res.column
+    pairs = [(a, b) for a, b in zip(res.rows, res.rows[1:]) if a['branch'] == b['branch']
+             and a['period_multiple'] == 1 == b['period_multiple'] and a['stable'] and b['stable']]
+    grid = [lo * (hi / lo) ** (k / n) for k in range(n + 1)]
+    return [x for x in grid
+            if not any(min(a[col], b[col]) <= x <= max(a[col], b[col]) for a, b in pairs)]
+
+
+def test_the_orbit_verdict_finds_the_nc_folds(tmp_path):
+    from gear_rig_sim.orbits import continue_branch
+    from gear_rig_sim.study.orbit_cases import (folds, orbit_settings, read_orbits, run_orbits,
+                                                stable_orbit_verdict)
+    case = next(c for c in build_cases() if c.name == 'NC_none')
+    settings = {'f_start': 1000.0, 'f_stop': 5000.0}
+    st = run_orbits([case], settings, tmp_path, lambda m: None)['NC_none']
+    assert st['status'] == 'ok'
+    res = read_orbits(tmp_path, st)
+    direct = continue_branch(dict(case.values), orbit_settings(case.values, settings))
+    assert folds(res) == pytest.approx(sorted(
+        sp['mesh_frequency_hz'] for sp in direct.special_points if sp['kind'] == 'fold'),
+        rel=1e-9)
+    assert any(abs(f - 1263) < 5 for f in folds(res)) and any(abs(f - 2223) < 5
+                                                              for f in folds(res))
+    # over the whole range and the bistable band: the gaps the verdict reports are exactly
+    # where the branch itself has no stable orbit
+    for lo, hi in ((1000.0, 5000.0), (1263.0, 2223.0)):
+        v = stable_orbit_verdict(res, lo, hi)
+        expected = _direct_gaps(direct, lo, hi)
+        reported = [x for x in np.geomspace(lo, hi, 401)
+                    if any(g['lo_hz'] <= x <= g['hi_hz'] for g in v['gaps'])]
+        assert len(reported) == pytest.approx(len(expected), abs=2)
+        assert v['stable_everywhere'] == (not expected)
+    # two stable orbits coexist between the folds of the primary loop
+    assert stable_orbit_verdict(res, 1300.0, 2200.0)['coexisting_max'] == 2
+
+
+def test_the_orbit_verdict_names_the_bifurcation_that_ends_a_stable_orbit():
+    from gear_rig_sim.orbits.continuation import ContinuationResult
+    from gear_rig_sim.study.orbit_cases import stable_orbit_verdict
+    f = [1000.0 + 10 * i for i in range(30)]
+    rows = [{'mesh_frequency_hz': x, 'branch': 0, 'period_multiple': 1, 'odte_m': 1e-6,
+             'stable': 0 if 1100 < x < 1200 else 1} for x in f]
+    sps = [{'kind': 'period_doubling', 'mesh_frequency_hz': 1104.0, 'period_multiple': 1},
+           {'kind': 'period_doubling', 'mesh_frequency_hz': 1196.0, 'period_multiple': 1},
+           {'kind': 'grazing', 'mesh_frequency_hz': 1150.0, 'period_multiple': 1}]
+    res = ContinuationResult('mesh_frequency', 'mesh_frequency_hz', rows, sps, 'done', [], 2,
+                             False)
+    v = stable_orbit_verdict(res, 1050.0, 1250.0)
+    assert not v['stable_everywhere'] and len(v['gaps']) == 1
+    g = v['gaps'][0]
+    assert (g['lo_hz'], g['hi_hz']) == (1100.0, 1200.0)
+    assert [e['kind'] for e in g['ended_by']] == ['period_doubling', 'period_doubling']
+    assert stable_orbit_verdict(res, 1000.0, 1090.0)['stable_everywhere']
+    # a band beyond the branch's reach is not judged
+    assert stable_orbit_verdict(res, 2000.0, 3000.0)['stable_everywhere'] is None
