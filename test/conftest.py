@@ -84,3 +84,22 @@ def rclpy_context(ros_domain_id):
         yield context
     finally:
         context.try_shutdown()
+
+
+@pytest.fixture(scope='module')
+def sim_bag(tmp_path_factory, ros_domain_id):
+    """Record the real sim in process once per module, for the tests that read the bag."""
+    import rclpy
+    from rclpy.context import Context
+
+    from recording import TICKS, SimRecording
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain_id)
+    out = tmp_path_factory.mktemp('sim') / 'rig_bag'
+    try:
+        run = SimRecording(context, out, TICKS, rec={'chunk_size': 64 * 1024,
+                                                     'diagnostics_period': 0.1})
+        run.destroy()            # the data is kept; the nodes must not leak into other tests
+    finally:
+        context.try_shutdown()
+    yield run

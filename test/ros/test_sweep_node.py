@@ -58,11 +58,11 @@ def rig(rclpy_context):
         h.close()
 
 
-def run_in_process(h, tmp_path, **params):
+def run_in_process(h, tmp_path, timeout=TIMEOUT, **params):
     from gear_rig_sim.nodes.sweep_node import SweepNode
     node = h.add(SweepNode(context=h.context, parameter_overrides=sweep_params(tmp_path,
                                                                                **params)))
-    assert h.spin(lambda: node.state not in ('idle', 'running'), TIMEOUT), 'sweep never ended'
+    assert h.spin(lambda: node.state not in ('idle', 'running'), timeout), 'sweep never ended'
     return node
 
 
@@ -311,7 +311,8 @@ def test_live_mode_on_a_playing_sim_agrees_with_the_offline_sweep(rig, tmp_path,
     the issue's bar is ODTE within 1 % at >= 95 % of points and the jumps within one grid step.
     """
     h = rig(sim={'paused': False, 'real_time_factor': 5.0})
-    node = run_in_process(h, tmp_path, mode='live')
+    # a sim that plays runs on the wall clock: on a loaded machine it falls behind real time
+    node = run_in_process(h, tmp_path, timeout=4 * TIMEOUT, mode='live')
     assert node.outcome == 'done', node.error
     rows = node.rows
     assert [(r['direction'], r['mesh_frequency_hz']) for r in rows] == \
@@ -385,10 +386,12 @@ def test_a_vanished_sim_and_a_point_timeout_name_the_point(rig, tmp_path):
 
     h2 = rig()
     slow = h2.add(SweepNode(context=h2.context, parameter_overrides=sweep_params(
-        tmp_path, settle_steps=400_000, point_timeout=0.02, output_name='slow')))
+        tmp_path, settle_steps=20_000_000, point_timeout=0.5, output_name='slow')))
+    # 2e7 steps take about 4 s of CPU, far past 0.5 s; the service calls before the first
+    # point answer within 0.5 s even on a loaded machine
     assert h2.spin(lambda: slow.state not in ('idle', 'running'))
     assert slow.outcome == 'failed'
-    assert slow.error.startswith('point 1/48') and 'point_timeout of 0.02 s' in slow.error
+    assert slow.error.startswith('point 1/48') and 'point_timeout of 0.5 s' in slow.error
 
 
 PRESETS = {'nc': ('NC', 'none'), 'nc_driver': ('NC', 'driver'), 'nc_load': ('NC', 'load'),
