@@ -104,7 +104,9 @@ def read_bag(path, dte_topic=f'/{ifc.DTE_BATCH}', ns='', sim_node='sim_node') ->
     for f in files:
         try:
             with open(f, 'rb') as fh:
-                reader = make_reader(fh)
+                # with the chunk CRCs checked: zeros in an uncompressed (raw) zstd block would
+                # otherwise decode to wrong samples without an error
+                reader = make_reader(fh, validate_crcs=True)
                 for schema, channel, message in reader.iter_messages(log_time_order=True):
                     _take(out, schema, channel, message, wanted, dte_topic, js, ms, ce,
                           odte_topic, events_topic, node_fqn, decoders, cache)

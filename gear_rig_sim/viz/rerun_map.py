@@ -1,10 +1,12 @@
-"""The one mapping from the rig's messages to Rerun entities, and the one blueprint.
+"""
+The one mapping from the rig's messages to Rerun entities.
 
 ``replay`` (a bag, after the fact) and ``live_view`` (the running rig) both log through
 :class:`RigMap`, so the live view and the replay of the same run have the same entities, styles
-and layout. Nothing here imports rclpy: it takes serialized CDR bytes (read with
-:mod:`gear_rig_sim.common.cdr`) or decoded values, and writes to :class:`Streams`, one or more
-``rerun.RecordingStream`` that receive the same calls.
+and layout (:mod:`gear_rig_sim.viz.rerun_layout`: the blueprint; the gears and the ODTE picture
+are :mod:`gear_rig_sim.viz.rerun_pictures`). Nothing here imports rclpy: it takes serialized CDR
+bytes (read with :mod:`gear_rig_sim.common.cdr`) or decoded values, and writes to
+:class:`Streams`, one or more ``rerun.RecordingStream`` that receive the same calls.
 
 Timeline ``sim_time`` (a duration: sim time from 0), plus ``mesh_frequency_hz`` (a sequence,
 the ODTE points only). Entities:
@@ -26,6 +28,9 @@ the ODTE points only). Entities:
 ``/events/parameters``        every accepted parameter change: name, old, new
 ``/events/view``              what the view does to the data (DTE decimation, lost batches)
 ``/parameters``               the sim's parameters in force, a markdown table
+
+With a sweep's side file, ``replay`` adds ``/spectrum/...`` and ``/events/sweep``
+(:mod:`gear_rig_sim.viz.spectra_map`).
 """
 from __future__ import annotations
 
@@ -35,23 +40,20 @@ import numpy as np
 
 from ..common import interface as ifc
 from ..common.cdr import joint_state_fields, split_dte_batch
+from .rerun_layout import (APP_ID, DIRECTION_COLORS, DTE_COLOR, EVENTS, FREQ_TIMELINE,
+                           JOINT_COLORS, PARAMETERS, TIMELINE, blueprint)
+from .rerun_pictures import GearAnimation, sweep_picture
 
-APP_ID = 'gear_rig_sim'
-TIMELINE = 'sim_time'
-FREQ_TIMELINE = 'mesh_frequency_hz'
-UP_COLOR = (230, 90, 40)
-DOWN_COLOR = (40, 120, 230)
-CONTACT_COLORS = {'contact': (60, 180, 75), 'gap': (245, 165, 35), 'back-side': (220, 40, 40)}
-JOINT_COLORS = {'driver': (120, 120, 120), 'gear1': (230, 90, 40), 'gear2': (40, 120, 230),
-                'load': (60, 160, 60)}
-DTE_COLOR = (0, 200, 220)
-EVENTS = 'events'
-PARAMETERS = 'parameters'
+#: what replay and live_view take from here (the blueprint and the app id are re-exported)
+__all__ = ['APP_ID', 'RigMap', 'Streams', 'blueprint', 'format_value', 'minmax_bins',
+           'odte_row', 'odte_rows_from_bytes', 'parameter_changes', 'parameter_value',
+           'stride_for']
 
 
 # ------------------------------------------------------------------------------- streams
 class Streams:
-    """The same calls to several recording streams (a file and a viewer, say).
+    """
+    Make the same calls to several recording streams (a file and a viewer, say).
 
     Static logs and the blueprint are kept, so a stream added later (a viewer that came back)
     gets them first and shows the styles and layout. Column data is built once and sent to
@@ -96,78 +98,20 @@ class Streams:
             rec.set_time(timeline, **kwargs)
 
 
-# ------------------------------------------------------------------------------- blueprint
-def sweep_geometry(rows):
-    """(x0, width, omax, scale) of the 2D ODTE picture: x = mesh frequency [kHz] from x0,
-    y = -ODTE * scale (2D views have y pointing down), about 3:2."""
-    f = np.array([r[2] for r in rows])
-    o = np.array([r[3] for r in rows])
-    fmin, fmax = float(f.min()), float(f.max())
-    omax = float(np.nanmax(o)) if np.isfinite(o).any() and np.nanmax(o) > 0 else 1.0
-    width = max(fmax - fmin, 1.0) / 1000.0
-    return fmin / 1000.0, width, omax, -(width / 1.5) / omax
-
-
-def blueprint(has_sweep: bool, has_gears: bool, sweep_rows=None, has_clutch: bool = True):
-    """The layout of replay and live_view: time series left, sweep, gears and text right."""
-    import rerun.blueprint as rrb
-    everything = rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
-                               end=rrb.TimeRangeBoundary.infinite())
-
-    def plot(origin, name):          # a time series over the whole run, not around the cursor
-        return rrb.TimeSeriesView(origin=origin, name=name,
-                                  axis_x=rrb.TimeAxis(view_range=everything))
-    left = [plot('/dte', 'DTE [m]')]
-    if has_clutch:                   # NC has no clutch, and an empty view says nothing
-        left.append(plot('/clutch', 'Clutch engagement'))
-    left.append(plot('/angles', 'Gear angles (vibration) [rad]'))
-    right = []
-    if has_sweep:
-        bounds = None
-        if sweep_rows:
-            x0, width, _, _ = sweep_geometry(sweep_rows)
-            h = width / 1.5
-            bounds = rrb.VisualBounds2D(x_range=[x0 - 0.25 * width, x0 + 1.1 * width],
-                                        y_range=[-1.15 * h, 0.2 * h])
-        right.append(rrb.Spatial2DView(origin='/sweep/plot', visual_bounds=bounds,
-                                       name='ODTE vs mesh frequency (up / down)'))
-        right.append(plot('/sweep/odte', 'ODTE per point [m]'))
-    if has_gears:
-        right.append(rrb.Spatial2DView(origin='/gears', name='Gears and mesh state'))
-    right.append(plot('/mesh_frequency', 'Mesh frequency [Hz]'))
-    right.append(rrb.Tabs(rrb.TextLogView(origin=f'/{EVENTS}', name='Events'),
-                          rrb.TextDocumentView(origin=f'/{PARAMETERS}', name='Parameters')))
-    return rrb.Blueprint(
-        rrb.Horizontal(rrb.Vertical(*left), rrb.Vertical(*right), column_shares=[3, 2]),
-        rrb.BlueprintPanel(state='collapsed'), rrb.SelectionPanel(state='collapsed'),
-        rrb.TimePanel(timeline=TIMELINE, state='collapsed'))
-
-
-def gear_outline(teeth: int, radius: float, depth: float) -> np.ndarray:
-    """A closed polyline of a spur gear (trapezoidal teeth), centred on the origin."""
-    pts = []
-    step = 2 * math.pi / teeth
-    for k in range(teeth):
-        a0 = step * k
-        for frac, r in ((0.0, radius - depth), (0.15, radius - depth), (0.3, radius + depth),
-                        (0.55, radius + depth), (0.7, radius - depth)):
-            a = a0 + frac * step
-            pts.append((r * math.cos(a), r * math.sin(a)))
-    pts.append(pts[0])
-    return np.array(pts, dtype=np.float32)
-
-
 # ------------------------------------------------------------------------------- decimation
 def stride_for(total: int, max_points: int) -> int:
-    """k so that every k-th of ``total`` samples is at most ``max_points`` (0: no limit)."""
+    """Return k so that every k-th of ``total`` samples is at most ``max_points`` (0: no limit)."""
     if max_points <= 0 or total <= max_points:
         return 1
     return int(math.ceil(total / max_points))
 
 
 def minmax_bins(t: np.ndarray, v: np.ndarray, k: int):
-    """The min and the max of every k consecutive samples, each at its own time, in time order
-    (so peaks survive the decimation); k = 1 returns the input."""
+    """
+    Return the min and the max of every k consecutive samples, each at its own time.
+
+    They come in time order, so peaks survive the decimation; k = 1 returns the input.
+    """
     if k <= 1 or v.size <= 2:
         return t, v
     nb = v.size // k
@@ -198,28 +142,27 @@ def format_value(v) -> str:
 
 # ------------------------------------------------------------------------------- the map
 class RigMap:
-    """Logs the rig's messages into ``streams``; call in sim-time order per topic.
+    """
+    Log the rig's messages into ``streams``; call in sim-time order per topic.
 
     State carried between calls (so it works for one big call from a bag and for many small
-    calls from the live rig): the nominal gear phase, the last epoch and revision, the recent
-    vibration angles, which series are styled, the sweep points, the parameter table.
+    calls from the live rig): the last epoch and revision, which series are styled, the sweep
+    points, the parameter table, and in :attr:`gears` the nominal gear phase and the recent
+    vibration angles.
     """
 
     def __init__(self, streams: Streams, teeth: int = 50, node: str = ''):
         import rerun as rr
         self.rr = rr
         self.out = streams
-        self.teeth = max(1, int(teeth))
+        self.gears = GearAnimation(streams, teeth)
         self.node = node
         self.counts: dict[str, int] = {}
         self._styled: set = set()
         self._epoch = None
         self._revision = None
         self._sequence = None
-        self._cycles = 0.0
         self._clutch_cols: set = set()
-        self._joint_t = np.zeros(0)
-        self._joint_v = np.zeros((0, 2))
         self._odte: list = []
         self.params: dict = {}
         self._reinit_reason = None
@@ -269,7 +212,7 @@ class RigMap:
         self._count(f'{EVENTS}/{entity}', 1)
 
     def _break(self, t, entities):
-        """A hole in the series at ``t`` (Rerun's plots draw a Clear as a gap)."""
+        """Break the series at ``t`` (Rerun's plots draw a Clear as a gap)."""
         self.out.set_time(TIMELINE, duration=float(t))
         clear = self.rr.Clear(recursive=False)
         for e in entities:
@@ -292,10 +235,13 @@ class RigMap:
 
     def dte_batches(self, heads, samples, stride: int = 1, minmax: int = 1,
                     max_frames: int | None = None) -> int:
-        """DTE, backlash, mesh frequency, clutch fractions, events and gear frames of a run of
-        batches. ``stride`` logs every k-th sample, ``minmax`` the min and max of every k
-        samples; ``max_frames`` thins the gear animation (None: one frame per batch).
-        Returns the DTE points logged."""
+        """
+        Log DTE, backlash, mesh frequency, clutch fractions, events and gear frames of batches.
+
+        ``stride`` logs every k-th sample, ``minmax`` the min and max of every k samples;
+        ``max_frames`` thins the gear animation (None: one frame per batch). Returns the DTE
+        points logged.
+        """
         if not heads:
             return 0
         heads = np.asarray(heads, dtype=np.float64).reshape(-1, ifc.DTE_HEADER_SIZE)
@@ -325,7 +271,8 @@ class RigMap:
         self.series('mesh_frequency', bt, heads[:, ifc.H_MESH_FREQUENCY_END], 'mesh frequency',
                     (90, 90, 200))
         nn = np.where(n == 0, 1.0, n)
-        for col, cname in ((ifc.H_CLUTCH_IN_DISENGAGED, 'in'), (ifc.H_CLUTCH_OUT_DISENGAGED, 'out')):
+        for col, cname in ((ifc.H_CLUTCH_IN_DISENGAGED, 'in'),
+                           (ifc.H_CLUTCH_OUT_DISENGAGED, 'out')):
             if cname in self._clutch_cols or np.any(heads[:, col]):
                 self._clutch_cols.add(cname)
                 self.has_clutch = True
@@ -333,7 +280,8 @@ class RigMap:
                             f'clutch_{cname} disengaged fraction')
         last = np.array([s[-1] if len(s) else h[ifc.H_DTE_BEFORE]
                          for s, h in zip(samples, heads)])
-        self._gears(heads, n, bt, last, max_frames)
+        self.has_gears = True
+        self._count('gears/frames', self.gears.frames(heads, n, bt, last, max_frames))
         return int(t.size)
 
     def _events(self, heads, t0, bt):
@@ -391,8 +339,7 @@ class RigMap:
             t = np.asarray(by.get('gear1', by.get('gear2'))[0], dtype=float)
             g1 = by.get('gear1', ([], [0.0] * t.size))[1]
             g2 = by.get('gear2', ([], [0.0] * t.size))[1]
-            self._joint_t = np.concatenate([self._joint_t, t])[-20000:]
-            self._joint_v = np.concatenate([self._joint_v, np.c_[g1, g2]])[-20000:]
+            self.gears.angles(t, g1, g2)
 
     def engaged(self, stamps, names, positions):
         """``clutch_engaged``: 1 engaged / 0 disengaged per clutch."""
@@ -428,14 +375,14 @@ class RigMap:
 
     # --- sweep ---
     def odte(self, rows) -> None:
-        """New ODTE points (t, direction, fm, odte): the series, and the picture redrawn."""
+        """Log new ODTE points (t, direction, fm, odte): the series; redraw the picture."""
         rr = self.rr
-        rows = [r for r in rows]
+        rows = list(rows)
         if not rows:
             return
         self.has_sweep = True
         self._odte.extend(rows)
-        for direction, color in (('up', UP_COLOR), ('down', DOWN_COLOR)):
+        for direction, color in DIRECTION_COLORS.items():
             pts = [(t, f, o) for t, d, f, o in rows if d == direction]
             if not pts:
                 continue
@@ -444,114 +391,26 @@ class RigMap:
                         color, 3.0, points=True,
                         extra_index=rr.TimeColumn(FREQ_TIMELINE,
                                                   sequence=np.round(a[:, 1]).astype(int)))
-        self._sweep_picture()
-
-    def sweep_csv_rows(self):
-        return list(self._odte)
-
-    def _sweep_picture(self):
-        # a picture: x = mesh frequency [kHz], y = -ODTE scaled so the plot is about 3:2 (2D
-        # views have y pointing down, so larger ODTE is drawn higher)
-        rr = self.rr
-        rows = self._odte
-        x0, width, omax, scale = sweep_geometry(rows)
-        fmin, fmax = x0 * 1000.0, (x0 + width) * 1000.0
-        grey = (120, 120, 120)
-        self.out.log('sweep/plot/axes', rr.LineStrips2D(
-            [[[x0, 0.0], [x0 + width, 0.0]], [[x0, 0.0], [x0, omax * scale]]],
-            colors=grey, radii=width * 0.002), static=True)
-        ticks = np.linspace(fmin, fmax, 3)
-        self.out.log('sweep/plot/x_ticks', rr.Points2D(
-            np.c_[ticks / 1000.0, np.zeros_like(ticks)], radii=width * 0.004,
-            labels=[f'{v:.0f} Hz' for v in ticks], colors=grey), static=True)
-        yt = np.linspace(0.0, omax, 3)[1:]
-        self.out.log('sweep/plot/y_ticks', rr.Points2D(
-            np.c_[np.full_like(yt, x0), yt * scale], radii=width * 0.004,
-            labels=[f'ODTE {v * 1e6:.3g} um' for v in yt], colors=grey), static=True)
-        for direction, color in (('up', UP_COLOR), ('down', DOWN_COLOR)):
-            pts = sorted((r[2], r[3]) for r in rows if r[1] == direction and math.isfinite(r[3]))
-            if not pts:
-                continue
-            xy = np.array([(fx / 1000.0, oy * scale) for fx, oy in pts])
-            self.out.log(f'sweep/plot/{direction}', rr.LineStrips2D(
-                [xy], colors=color, radii=width * 0.002, labels=[f'{direction} sweep']),
-                static=True)
-            self.out.log(f'sweep/plot/{direction}_points', rr.Points2D(
-                xy, colors=color, radii=width * 0.004), static=True)
-            self.counts[f'sweep/plot/{direction}'] = len(pts)
+        for direction, n in sweep_picture(self.out, self._odte).items():
+            self.counts[f'sweep/plot/{direction}'] = n
 
     # --- gears ---
-    def _gear_outlines(self, radius=1.0):
-        rr = self.rr
-        outline = gear_outline(self.teeth, radius, 0.06)
-        for g in ('gear1', 'gear2'):
-            self.out.log(f'gears/{g}', rr.LineStrips2D([outline], colors=JOINT_COLORS[g],
-                                                       radii=0.01), static=True)
-            self.out.log(f'gears/{g}/mark', rr.LineStrips2D(
-                [[[0, 0], [radius * 0.8, 0]]], colors=JOINT_COLORS[g], radii=0.02), static=True)
+    @property
+    def teeth(self) -> int:
+        return self.gears.teeth
 
     def set_teeth(self, teeth: int) -> None:
-        """Teeth per gear of the animation (redrawn if it is already shown)."""
-        teeth = max(1, int(teeth))
-        if teeth != self.teeth:
-            self.teeth = teeth
-            if 'gears/gear1' in self._styled:
-                self._gear_outlines()
-
-    def _gears(self, heads, n, bt, last_dte, max_frames):
-        """Two equal gears (the paper's Table 1) meshing at the origin; angle = nominal rotation
-        (the mesh phase integrated from the batch headers) + the published vibration."""
-        rr = self.rr
-        radius = 1.0
-        if 'gears/gear1' not in self._styled:
-            self._styled.add('gears/gear1')
-            self.has_gears = True
-            self._gear_outlines()
-        # nominal mesh phase [cycles] at every batch end, integrated with the trapezoid rule
-        cycles = self._cycles + np.cumsum(
-            0.5 * (heads[:, ifc.H_MESH_FREQUENCY] + heads[:, ifc.H_MESH_FREQUENCY_END])
-            * n * heads[:, ifc.H_DT])
-        self._cycles = float(cycles[-1])
-        b = heads[:, ifc.H_HALF_BACKLASH]
-        step = 1 if not max_frames else max(1, int(math.ceil(len(bt) / max_frames)))
-        sel = np.arange(0, len(bt), step)
-        t = bt[sel]
-        teeth = self.teeth
-        vib = np.zeros((t.size, 2))
-        if self._joint_t.size:               # the latest published angles at or before t
-            j = np.searchsorted(self._joint_t, t + 1e-12, side='right') - 1
-            vib = np.where((j >= 0)[:, None], self._joint_v[np.maximum(j, 0)], 0.0)
-        nominal = 2 * math.pi * np.mod(cycles[sel], teeth) / teeth
-        a1 = nominal + vib[:, 0]
-        # gear 2 turns the other way; half a tooth offset so the teeth interlock
-        a2 = -nominal - vib[:, 1] + math.pi + math.pi / teeth
-        x, half = last_dte[sel], b[sel]
-        state = np.where(x > half, 'contact', np.where(x < -half, 'back-side', 'gap'))
-        bar = np.where(half > 0, np.clip(x / np.where(half > 0, half, 1.0), -2.0, 2.0), 0.0)
-        colors = np.array([CONTACT_COLORS[s] for s in state], dtype=np.uint8).reshape(-1, 3)
-        index = [rr.TimeColumn(TIMELINE, duration=t)]
-        n = t.size
-        for g, sign, angle in (('gear1', -1.0, a1), ('gear2', 1.0, a2)):
-            self.out.send_columns(f'gears/{g}', index, rr.Transform3D.columns(
-                translation=np.tile([sign * radius, 0.0, 0.0], (n, 1)),
-                rotation_axis_angle=[rr.RotationAxisAngle(axis=[0, 0, 1], radians=float(a))
-                                     for a in angle]))
-        self.out.send_columns('gears/mesh', index, rr.Points2D.columns(
-            positions=np.zeros((n, 2)), radii=np.full(n, 0.08), colors=colors,
-            labels=[f'{s}  DTE {v * 1e6:+.2f} um' for s, v in zip(state, x)]))
-        self.out.send_columns('gears/mesh/dte_bar', index, rr.LineStrips2D.columns(
-            strips=[np.array([[0.0, -1.3], [0.0, -1.3 + 0.4 * v]]) for v in bar],
-            colors=colors, radii=np.full(n, 0.04)))
-        self._count('gears/frames', n)
+        """Set the teeth per gear of the animation (redrawn if it is already shown)."""
+        self.gears.set_teeth(teeth)
 
     # --- parameters ---
     def parameter_values(self, t, values: dict) -> None:
-        """The parameters in force (a full read of the sim's parameters): the table."""
+        """Show the parameters in force (a full read of the sim's parameters) as the table."""
         self.params.update(values)
         self._table(t)
 
     def parameter_event(self, t, changes) -> None:
-        """An accepted parameter change of the sim: ``changes`` = [(name, new value)]."""
+        """Log an accepted parameter change of the sim: ``changes`` = [(name, new value)]."""
         lines = []
         for name, new in changes:
             old = self.params.get(name)
@@ -587,7 +446,7 @@ class RigMap:
 
 
 def parameter_value(v):
-    """The Python value of an rcl_interfaces/ParameterValue (rclpy or mcap-decoded)."""
+    """Return the Python value of an rcl_interfaces/ParameterValue (rclpy or mcap-decoded)."""
     kind = int(v.type)
     fields = {1: 'bool_value', 2: 'integer_value', 3: 'double_value', 4: 'string_value',
               5: 'byte_array_value', 6: 'bool_array_value', 7: 'integer_array_value',
@@ -607,8 +466,12 @@ def parameter_changes(event, node: str):
 
 
 def odte_row(t, names, position, velocity):
-    """(t, direction, fm, odte) of a ``sweep/odte`` JointState, or None: the sweep node names
-    the point ``<direction>...``, position[0] is the ODTE [m], velocity[0] the mesh frequency."""
+    """
+    Return (t, direction, fm, odte) of a ``sweep/odte`` JointState, or None.
+
+    The sweep node names the point ``<direction>...``, position[0] is the ODTE [m], velocity[0]
+    the mesh frequency.
+    """
     if not len(names) or not len(position) or not len(velocity):
         return None
     direction = 'down' if 'down' in names[0] else 'up'

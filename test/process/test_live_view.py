@@ -554,10 +554,15 @@ def test_replay_of_the_bag_has_the_entities_of_the_live_view_of_the_same_run(rec
                    '/events/sim', '/events/view', '/parameters'):
         assert entity in live, entity
     # the same parameter event, from the live /parameter_events and from the bag's copy (the
-    # old value is known to the replay only if the bag caught the sim declaring its parameters)
-    live_events = [x for e, x in rrd_texts(recorded_run / 'live.rrd') if 'mesh_frequency:' in x]
+    # old value is known to the replay only if the bag caught the sim declaring its parameters).
+    # A view (live, or the bag) that caught the sim declaring mesh_frequency (one parameter
+    # event per declared parameter, before the view read the parameters) also shows that
+    # declaration, with no old value: it is left out here.
+    declared = 'mesh_frequency: ? -> 1000'
+    live_events = [x for e, x in rrd_texts(recorded_run / 'live.rrd')
+                   if 'mesh_frequency:' in x and x != declared]
     replay_events = [x for e, x in rrd_texts(recorded_run / 'replayed.rrd')
-                     if 'mesh_frequency:' in x]
+                     if 'mesh_frequency:' in x and x != declared]
     assert live_events == ['mesh_frequency: 1000 -> 1500'], live_events
     assert replay_events in (live_events, ['mesh_frequency: ? -> 1500']), replay_events
 
@@ -580,9 +585,15 @@ def test_replay_of_a_killed_or_corrupt_bag_exits_2_with_one_line_saying_recover(
     bad = tmp_path / 'corrupt'
     bad.mkdir()
     shutil.copy(recorded_run / 'bag' / 'metadata.yaml', bad)
+    # zeros inside the largest chunk (the middle of the file may fall between two chunks, on
+    # message indexes that a reader with the summary never needs)
+    from mcap.reader import make_reader
+    with open(mcap, 'rb') as fh:
+        chunk = max(make_reader(fh).get_summary().chunk_indexes, key=lambda c: c.chunk_length)
     mangled = bytearray(data)
-    mid = len(data) // 2
-    mangled[mid:mid + 4096] = bytes(4096)                          # zeros inside the chunks
+    n = min(4096, chunk.chunk_length // 4)
+    mid = chunk.chunk_start_offset + chunk.chunk_length // 2
+    mangled[mid:mid + n] = bytes(n)
     (bad / mcap.name).write_bytes(bytes(mangled))
     for bag in (cut, bad):
         r = replay(bag, '-o', tmp_path / f'{bag.name}.rrd')
