@@ -1,15 +1,20 @@
-"""replay: a recorded bag into Rerun (.rrd file, a running viewer, or a spawned one).
+"""
+replay: a recorded bag into Rerun (.rrd file, a running viewer, or a spawned one).
 
     ros2 run gear_rig_sim replay <bag> [-o out.rrd] [--connect [URL] | --spawn] [--sweep-csv F]
+                                       [--spectra F.npz | --no-spectra]
 
 What is logged, and how, is :mod:`gear_rig_sim.viz.rerun_map` (entities, timeline ``sim_time``,
-blueprint), the same mapping ``live_view`` uses on the running rig. This module reads the bag:
-JointState and ``dte_batch`` straight from their CDR bytes (:mod:`gear_rig_sim.common.cdr`), a
-recorded ``/parameter_events`` with mcap-ros2-support. Nothing here imports rclpy.
+blueprint), the same mapping ``live_view`` uses on the running rig, plus, with the sweep's side
+file, :mod:`gear_rig_sim.viz.spectra_map` (each point's order spectrum, the waterfalls). This
+module reads the bag: JointState and ``dte_batch`` straight from their CDR bytes
+(:mod:`gear_rig_sim.common.cdr`), a recorded ``/parameter_events`` with mcap-ros2-support.
+Nothing here imports rclpy.
 
 Exit codes: 0 done; 2 bad input, with one line naming it: a missing bag, a damaged bag (a
 recorder that was killed: run ``recover`` on it first), a missing or unreadable ``--sweep-csv``,
-an output that cannot be written, a bad option value.
+a missing or damaged side file or one of another sweep, an output that cannot be written, a bad
+option value.
 """
 from __future__ import annotations
 
@@ -27,13 +32,15 @@ from ..common import interface as ifc
 from ..common.cdr import float64_multiarray_values, joint_state_fields
 from ..viz.rerun_map import (APP_ID, RigMap, Streams, blueprint, odte_row, parameter_changes,
                              stride_for)
+from ..viz.spectra_map import (SpectraError, SpectraMap, load_spectra, point_times,
+                               waterfall_directions)
 
 MAX_FRAMES = 5000
 EXIT_BAD_INPUT = 2
 
 
 def _damage_errors() -> tuple:
-    """What the MCAP reader raises on a file cut short or corrupt."""
+    """Return what the MCAP reader raises on a file cut short or corrupt."""
     from mcap.exceptions import McapError
     errors = [McapError, EOFError, struct.error, zlib.error, ValueError, KeyError, IndexError]
     try:
@@ -83,16 +90,19 @@ def _ns_to_s(ns: int) -> float:
 
 
 def read_bag(path, dte_topic=f'/{ifc.DTE_BATCH}', ns='', sim_node='sim_node') -> BagData:
-    """One pass over the bag (a bag directory or a single .mcap) in log-time order.
+    """
+    Read the bag (a bag directory or a single .mcap) in one pass, in log-time order.
 
-    Raises :class:`DamagedBag` naming the file that cannot be read to its end."""
+    Raises :class:`DamagedBag` naming the file that cannot be read to its end.
+    """
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     path = Path(path)
     files = [path] if path.is_file() else mcap_files(path)
     if not files:
         raise BagError(f'{path}: no .mcap files')
-    js, ms, ce = (f'{ns}/{ifc.JOINT_STATES}', f'{ns}/{ifc.MESH_STATE}', f'{ns}/{ifc.CLUTCH_ENGAGED}')
+    js, ms, ce = (f'{ns}/{ifc.JOINT_STATES}', f'{ns}/{ifc.MESH_STATE}',
+                  f'{ns}/{ifc.CLUTCH_ENGAGED}')
     odte_topic = f'/{ifc.SWEEP_ODTE}'
     events_topic = '/parameter_events'
     node_fqn = f'{ns}/{sim_node}'
@@ -161,7 +171,7 @@ def _take(out, schema, channel, message, wanted, dte_topic, js, ms, ce, odte_top
 
 
 def read_sweep_csv(path) -> list:
-    """(t, direction, fm, odte) rows of a batch_sweep / sweep_node CSV (t = point index)."""
+    """Return the (t, direction, fm, odte) rows of a batch_sweep / sweep_node CSV (t: index)."""
     rows = []
     with open(path, newline='') as f:
         for i, row in enumerate(csv.DictReader(f)):
@@ -175,10 +185,14 @@ def read_sweep_csv(path) -> list:
 
 # ------------------------------------------------------------------------------- logging
 def log_bag(rec, data: BagData, sweep_rows=None, max_dte_points=2_000_000, teeth=50,
-            log=print, node: str = '') -> dict:
-    """Log everything into the recording stream ``rec`` through the shared mapping
-    (:class:`gear_rig_sim.viz.rerun_map.RigMap`, the one ``live_view`` uses too); returns
-    sample counts per entity."""
+            log=print, node: str = '', spectra=None) -> dict:
+    """
+    Log everything into the recording stream ``rec``; return sample counts per entity.
+
+    Through the shared mapping (:class:`gear_rig_sim.viz.rerun_map.RigMap`, the one
+    ``live_view`` uses too); ``spectra`` = (side file, the time of each of its points) adds the
+    order spectra (:class:`gear_rig_sim.viz.spectra_map.SpectraMap`).
+    """
     m = RigMap(Streams(rec), teeth=teeth, node=node)
     for t, changes in data.parameters:
         m.parameter_event(t, changes)
@@ -200,6 +214,12 @@ def log_bag(rec, data: BagData, sweep_rows=None, max_dte_points=2_000_000, teeth
     rows = list(data.odte) or list(sweep_rows or [])
     if rows:
         m.odte(rows)
+    if spectra is not None:
+        side, times = spectra
+        sm = SpectraMap(m.out, side)
+        sm.point_spectra(times)
+        sm.waterfalls()
+        m.counts.update(sm.counts)
     counts = dict(m.counts)
     counts.pop('gears/frames', None)
     if m.counts.get('gears/frames'):
@@ -214,12 +234,26 @@ def _error(text: str) -> int:
 
 
 def _check_writable(path: str) -> str | None:
-    """Why ``path`` cannot be written (None if it can): tried by creating it."""
+    """Return why ``path`` cannot be written (None if it can): tried by creating it."""
     try:
         with open(path, 'ab'):
             pass
     except OSError as exc:
         return exc.strerror or str(exc)
+    return None
+
+
+def spectra_file(ns) -> Path | None:
+    """Return the side file to show: ``--spectra``, else the one next to ``--sweep-csv``."""
+    if ns.no_spectra:
+        return None
+    if ns.spectra:
+        return Path(ns.spectra)
+    if ns.sweep_csv:
+        csv_path = Path(ns.sweep_csv)
+        default = csv_path.with_name(csv_path.stem + '_spectra.npz')
+        if default.exists():
+            return default
     return None
 
 
@@ -235,6 +269,12 @@ def main(args=None):
     target.add_argument('--spawn', action='store_true', help='start a viewer and stream to it')
     parser.add_argument('--sweep-csv', help='ODTE points from a batch_sweep / sweep_node CSV, '
                         'when the bag has no /sweep/odte')
+    spectra = parser.add_mutually_exclusive_group()
+    spectra.add_argument('--spectra', metavar='FILE.npz', help="the sweep's side file: each "
+                         "point's order spectrum and the waterfalls (default: "
+                         '<sweep-csv stem>_spectra.npz next to --sweep-csv, if it is there)')
+    spectra.add_argument('--no-spectra', action='store_true',
+                         help='leave the side file out even if it is next to --sweep-csv')
     parser.add_argument('--max-dte-points', type=int, default=2_000_000,
                         help='log every k-th DTE sample so at most this many are logged '
                         '(0 = always full rate; default %(default)s)')
@@ -262,6 +302,12 @@ def main(args=None):
         if not sweep_rows:
             return _error(f'--sweep-csv {ns.sweep_csv}: no ODTE rows (needs the columns '
                           'direction, mesh_frequency_hz, odte_m)')
+    spectra_path, side = spectra_file(ns), None
+    if spectra_path is not None:
+        try:
+            side = load_spectra(spectra_path)
+        except SpectraError as exc:
+            return _error(f'--spectra {spectra_path}: {exc}')
     name = bag_path.stem if bag_path.is_file() else bag_path.name
     output = ns.output
     if output is None and not (ns.connect or ns.spawn):
@@ -283,13 +329,27 @@ def main(args=None):
     except BagError as exc:
         return _error(str(exc))
 
+    spectra = None
+    if side is not None:
+        times, matched = point_times(side, list(data.odte) or sweep_rows)
+        if not matched:
+            source = 'of the bag' if data.odte else 'of --sweep-csv'
+            return _error(f'--spectra {spectra_path}: none of its {len(side)} points is among '
+                          f'the {len(data.odte or sweep_rows)} ODTE points {source} (the side '
+                          'file of another sweep?)')
+        if matched < len(side):
+            print(f'replay: {spectra_path}: the spectra of {len(side) - matched} of its '
+                  f'{len(side)} points are left out (no ODTE point of theirs in the replay)')
+        spectra = (side, times)
+
     import rerun as rr
     has_sweep = bool(data.odte or sweep_rows)
     heads = data.batch_header
     has_clutch = any(names for _, names, _ in data.engaged) or any(
         h[ifc.H_CLUTCH_IN_DISENGAGED] or h[ifc.H_CLUTCH_OUT_DISENGAGED] for h in heads)
     bp = blueprint(has_sweep, bool(data.batch_header or data.joints),
-                   list(data.odte) or sweep_rows, has_clutch)
+                   list(data.odte) or sweep_rows, has_clutch,
+                   waterfall_directions(side) if side is not None else ())
     rec = rr.RecordingStream(APP_ID, recording_id=name)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
@@ -309,7 +369,7 @@ def main(args=None):
         sinks.append(rr.GrpcSink(ns.connect))
     rec.set_sinks(*sinks, default_blueprint=bp)
     counts = log_bag(rec, data, sweep_rows, ns.max_dte_points, ns.teeth,
-                     node=f'{prefix}/{ns.sim_node}')
+                     node=f'{prefix}/{ns.sim_node}', spectra=spectra)
     rec.flush()
     rec.disconnect()
     where = output or ns.connect or 'the spawned viewer'
