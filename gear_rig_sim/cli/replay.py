@@ -303,11 +303,13 @@ def main(args=None):
             return _error(f'--sweep-csv {ns.sweep_csv}: no ODTE rows (needs the columns '
                           'direction, mesh_frequency_hz, odte_m)')
     spectra_path, side = spectra_file(ns), None
+    named = (f'--spectra {spectra_path}' if ns.spectra else
+             f'side file {spectra_path} next to --sweep-csv (--no-spectra leaves it out)')
     if spectra_path is not None:
         try:
             side = load_spectra(spectra_path)
         except SpectraError as exc:
-            return _error(f'--spectra {spectra_path}: {exc}')
+            return _error(f'{named}: {exc}')
     name = bag_path.stem if bag_path.is_file() else bag_path.name
     output = ns.output
     if output is None and not (ns.connect or ns.spawn):
@@ -334,9 +336,9 @@ def main(args=None):
         times, matched = point_times(side, list(data.odte) or sweep_rows)
         if not matched:
             source = 'of the bag' if data.odte else 'of --sweep-csv'
-            return _error(f'--spectra {spectra_path}: none of its {len(side)} points is among '
-                          f'the {len(data.odte or sweep_rows)} ODTE points {source} (the side '
-                          'file of another sweep?)')
+            return _error(f'{named}: none of its {len(side)} points is among the '
+                          f'{len(data.odte or sweep_rows)} ODTE points {source} (the side file '
+                          'of another sweep?)')
         if matched < len(side):
             print(f'replay: {spectra_path}: the spectra of {len(side) - matched} of its '
                   f'{len(side)} points are left out (no ODTE point of theirs in the replay)')
