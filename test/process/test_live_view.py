@@ -1,4 +1,5 @@
-"""live_view and the shared Rerun mapping, with real processes and a real Rerun server.
+"""
+live_view and the shared Rerun mapping, with real processes and a real Rerun server.
 
 The installed ``sim_node``, ``recorder_node`` and ``live_view`` are started the way ``ros2 run``
 starts them, on this session's ROS domain; the Rerun server is the ``rerun`` CLI
@@ -211,8 +212,11 @@ def rrd_times(path, entity, timeline='sim_time'):
 
 
 def receiving(probe, view):
-    """Wait (spinning the probe) until live_view logs its first dte_batch and has read the
-    sim's parameters (a change before that has no old value to show)."""
+    """
+    Wait (spinning the probe) until live_view logs its first dte_batch and reads the parameters.
+
+    A change of the sim's parameters before that read has no old value to show.
+    """
     ok = probe.spin(lambda: ('receiving /' in view.log() and 'parameters of /' in view.log())
                     or not view.alive())
     assert ok and view.alive(), view.log()
@@ -264,7 +268,8 @@ def test_joint_state_fields_read_what_rclpy_serialized():
 def test_the_mapping_and_live_view_import_no_rclpy_in_the_mapping():
     import ast
     root = REPO / 'gear_rig_sim'
-    for path in (root / 'viz' / 'rerun_map.py', root / 'viz' / 'viewer.py'):
+    for path in [root / 'viz' / f'{m}.py' for m in ('rerun_map', 'rerun_layout',
+                                                      'rerun_pictures', 'spectra_map', 'viewer')]:
         for node in ast.walk(ast.parse(path.read_text())):
             names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
                      [node.module or ''] if isinstance(node, ast.ImportFrom) and not node.level
@@ -472,8 +477,11 @@ def test_bind_all_interfaces_only_when_asked(procs, ros_env, tmp_path):
 # ------------------------------------------------------------------------------- parity
 @pytest.fixture(scope='module')
 def recorded_run(tmp_path_factory, ros_domain_id):
-    """One run of the sim, recorded by recorder_node and shown live (--save) at the same time,
-    with fake sweep points published from here; then replayed."""
+    """
+    Record one run of the sim with recorder_node, show it live (--save) and replay it.
+
+    The sweep points are fake ones published from here.
+    """
     import rclpy
     from rclpy.context import Context
     from rclpy.qos import QoSProfile, ReliabilityPolicy
