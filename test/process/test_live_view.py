@@ -1,4 +1,5 @@
-"""live_view and the shared Rerun mapping, with real processes and a real Rerun server.
+"""
+live_view and the shared Rerun mapping, with real processes and a real Rerun server.
 
 The installed ``sim_node``, ``recorder_node`` and ``live_view`` are started the way ``ros2 run``
 starts them, on this session's ROS domain; the Rerun server is the ``rerun`` CLI
@@ -211,8 +212,11 @@ def rrd_times(path, entity, timeline='sim_time'):
 
 
 def receiving(probe, view):
-    """Wait (spinning the probe) until live_view logs its first dte_batch and has read the
-    sim's parameters (a change before that has no old value to show)."""
+    """
+    Wait (spinning the probe) until live_view logs its first dte_batch and reads the parameters.
+
+    A change of the sim's parameters before that read has no old value to show.
+    """
     ok = probe.spin(lambda: ('receiving /' in view.log() and 'parameters of /' in view.log())
                     or not view.alive())
     assert ok and view.alive(), view.log()
@@ -264,7 +268,8 @@ def test_joint_state_fields_read_what_rclpy_serialized():
 def test_the_mapping_and_live_view_import_no_rclpy_in_the_mapping():
     import ast
     root = REPO / 'gear_rig_sim'
-    for path in (root / 'viz' / 'rerun_map.py', root / 'viz' / 'viewer.py'):
+    for path in [root / 'viz' / f'{m}.py' for m in ('rerun_map', 'rerun_layout',
+                                                      'rerun_pictures', 'spectra_map', 'viewer')]:
         for node in ast.walk(ast.parse(path.read_text())):
             names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
                      [node.module or ''] if isinstance(node, ast.ImportFrom) and not node.level
@@ -472,8 +477,11 @@ def test_bind_all_interfaces_only_when_asked(procs, ros_env, tmp_path):
 # ------------------------------------------------------------------------------- parity
 @pytest.fixture(scope='module')
 def recorded_run(tmp_path_factory, ros_domain_id):
-    """One run of the sim, recorded by recorder_node and shown live (--save) at the same time,
-    with fake sweep points published from here; then replayed."""
+    """
+    Record one run of the sim with recorder_node, show it live (--save) and replay it.
+
+    The sweep points are fake ones published from here.
+    """
     import rclpy
     from rclpy.context import Context
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -554,10 +562,15 @@ def test_replay_of_the_bag_has_the_entities_of_the_live_view_of_the_same_run(rec
                    '/events/sim', '/events/view', '/parameters'):
         assert entity in live, entity
     # the same parameter event, from the live /parameter_events and from the bag's copy (the
-    # old value is known to the replay only if the bag caught the sim declaring its parameters)
-    live_events = [x for e, x in rrd_texts(recorded_run / 'live.rrd') if 'mesh_frequency:' in x]
+    # old value is known to the replay only if the bag caught the sim declaring its parameters).
+    # A view (live, or the bag) that caught the sim declaring mesh_frequency (one parameter
+    # event per declared parameter, before the view read the parameters) also shows that
+    # declaration, with no old value: it is left out here.
+    declared = 'mesh_frequency: ? -> 1000'
+    live_events = [x for e, x in rrd_texts(recorded_run / 'live.rrd')
+                   if 'mesh_frequency:' in x and x != declared]
     replay_events = [x for e, x in rrd_texts(recorded_run / 'replayed.rrd')
-                     if 'mesh_frequency:' in x]
+                     if 'mesh_frequency:' in x and x != declared]
     assert live_events == ['mesh_frequency: 1000 -> 1500'], live_events
     assert replay_events in (live_events, ['mesh_frequency: ? -> 1500']), replay_events
 
@@ -580,9 +593,15 @@ def test_replay_of_a_killed_or_corrupt_bag_exits_2_with_one_line_saying_recover(
     bad = tmp_path / 'corrupt'
     bad.mkdir()
     shutil.copy(recorded_run / 'bag' / 'metadata.yaml', bad)
+    # zeros inside the largest chunk (the middle of the file may fall between two chunks, on
+    # message indexes that a reader with the summary never needs)
+    from mcap.reader import make_reader
+    with open(mcap, 'rb') as fh:
+        chunk = max(make_reader(fh).get_summary().chunk_indexes, key=lambda c: c.chunk_length)
     mangled = bytearray(data)
-    mid = len(data) // 2
-    mangled[mid:mid + 4096] = bytes(4096)                          # zeros inside the chunks
+    n = min(4096, chunk.chunk_length // 4)
+    mid = chunk.chunk_start_offset + chunk.chunk_length // 2
+    mangled[mid:mid + n] = bytes(n)
     (bad / mcap.name).write_bytes(bytes(mangled))
     for bag in (cut, bad):
         r = replay(bag, '-o', tmp_path / f'{bag.name}.rrd')
