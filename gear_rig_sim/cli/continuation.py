@@ -32,7 +32,8 @@ from ..scale.options import EXIT_TEXT as CLUSTER_EXIT_TEXT, add_cluster_argument
 from ..model.params import MODEL_PARAMETERS, ParameterError, parse_assignment
 from ..sweep.results import read_csv
 from ..orbits import output
-from ..orbits.continuation import ContinuationSettings, continue_branch, prepare, run_branch
+from ..orbits.branch import ContinuationSettings
+from ..orbits.continuation import continue_branch, prepare, run_branch
 from ..orbits.flow import NOT_CONTINUABLE
 
 PROG = 'continuation'

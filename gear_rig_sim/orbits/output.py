@@ -1,4 +1,5 @@
-"""Writing a continuation's result: the per-orbit CSV, the special-points JSON and the diagram.
+"""
+Writing a continuation's result: the per-orbit CSV, the special-points JSON and the diagram.
 
 Nothing here computes orbits; :func:`continuation.continue_branch` returns what these write, so
 a Dask task can return the result and let the caller decide where it goes.
@@ -13,7 +14,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from .continuation import ContinuationResult
+from .branch import ContinuationResult
 
 #: statistics shared with the sweep CSV, under the sweep's names
 STAT_COLUMNS = ('odte_m', 'dte_rms_m', 'dte_mean_m', 'dte_min_m', 'dte_max_m',
@@ -22,7 +23,7 @@ STAT_COLUMNS = ('odte_m', 'dte_rms_m', 'dte_mean_m', 'dte_min_m', 'dte_max_m',
 
 
 def csv_columns(result: ContinuationResult, state_names: Sequence[str]) -> list[str]:
-    """The CSV header: fixed for a configuration (its multiplier count, its free rotation)."""
+    """Return the CSV header: fixed for a configuration (its multipliers, its free rotation)."""
     cols = [result.column, 'branch', 'point', 'period_multiple', *STAT_COLUMNS,
             'max_abs_multiplier', 'stable']
     for i in range(1, result.multiplier_count + 1):
@@ -84,8 +85,12 @@ def write_json(result: ContinuationResult, path, extra_inputs: dict | None = Non
 
 
 def branch_series(rows: Iterable[dict], column: str | None = None, branch: int | None = None):
-    """(parameter, odte, stable mask) arrays of the rows, in branch order: what a Rerun
-    logger or a plot needs. ``column`` defaults to the rows' parameter column (the first key)."""
+    """
+    Return the (parameter, odte, stable mask) arrays of the rows, in branch order.
+
+    They are what a Rerun logger or a plot needs. ``column`` defaults to the rows' parameter
+    column (the first key).
+    """
     rows = [r for r in rows if branch is None or r['branch'] == branch]
     if not rows:
         return np.empty(0), np.empty(0), np.empty(0, dtype=bool)
@@ -102,8 +107,12 @@ _MARKERS = {'fold': ('o', 'tab:red'), 'turning_point': ('o', 'tab:pink'),
 
 def plot(result: ContinuationResult, path, sweep_rows: list[dict] | None = None,
          title: str | None = None) -> None:
-    """ODTE against the parameter: stable solid, unstable dashed, special points marked, and
-    the up/down points of a sweep (rows of ``sweep.read_csv``) when given."""
+    """
+    Plot ODTE against the parameter to ``path``.
+
+    Stable solid, unstable dashed, special points marked, and the up/down points of a sweep
+    (rows of ``sweep.read_csv``) when given.
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
