@@ -31,7 +31,7 @@ import re
 import sys
 import time
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 from ..sweep.summary import format_bands, summarize
 from ..model.params import MODEL_PARAMETERS, BY_NAME, ParameterError, parse_assignment
@@ -90,7 +90,8 @@ def add_model_arguments(ap) -> None:
     # everything is read as text and checked by the parameter table, so that every bad value
     # is reported the same way: "batch_sweep: error: <param>: <reason>"
     m = ap.add_argument_group('model (shorthands for --set)')
-    m.add_argument('--clutch-config', metavar='{NC,CI,CO,CB}', help='one-way clutches (default NC)')
+    m.add_argument('--clutch-config', metavar='{NC,CI,CO,CB}',
+                   help='one-way clutches (default NC)')
     m.add_argument('--excitation', metavar='{none,driver,load,both}',
                    help='where the periodic excitation enters (default none)')
     m.add_argument('--amplitude', metavar='M', help='excitation amplitude, m (default 3e-6)')
@@ -103,9 +104,12 @@ def add_sweep_arguments(ap) -> None:
     """Add the sweep grid and window options."""
     d = SweepSpec()
     s = ap.add_argument_group('sweep')
-    s.add_argument('--f-start', metavar='HZ', help=f'first mesh frequency, Hz (default {d.f_start:g})')
-    s.add_argument('--f-stop', metavar='HZ', help=f'last mesh frequency, Hz (default {d.f_stop:g})')
-    s.add_argument('--ratio', metavar='R', help=f'ratio between neighbouring points (default {d.ratio:g})')
+    s.add_argument('--f-start', metavar='HZ',
+                   help=f'first mesh frequency, Hz (default {d.f_start:g})')
+    s.add_argument('--f-stop', metavar='HZ',
+                   help=f'last mesh frequency, Hz (default {d.f_stop:g})')
+    s.add_argument('--ratio', metavar='R',
+                   help=f'ratio between neighbouring points (default {d.ratio:g})')
     s.add_argument('--direction', metavar='{' + ','.join(DIRECTIONS) + '}',
                    help=f'sweep direction (default {d.direction})')
     s.add_argument('--settle-steps', metavar='N',
@@ -173,6 +177,36 @@ def _model_assignment(text: str) -> tuple[str, Any]:
     return name, value
 
 
+#: the model options that are shorthands for --set: option (attribute) -> parameter
+MODEL_SHORTHANDS = (('clutch_config', 'clutch_config'), ('excitation', 'excitation'),
+                    ('amplitude', 'excitation_amplitude'), ('dt', 'dt'))
+
+
+def model_values(args, assignment: Callable[[str], tuple[str, Any]] = _model_assignment
+                 ) -> dict:
+    """
+    Read the model options (``add_model_arguments``) into parameter values, one by one.
+
+    Every ``--set NAME=VALUE`` goes through ``assignment`` (default: a model parameter that
+    the sweep does not set itself), then the shorthands (--clutch-config, --excitation,
+    --amplitude, --dt); a shorthand that disagrees with a --set of the same parameter is an
+    error. ParameterError names the input.
+    """
+    values: dict[str, Any] = {}
+    for text in args.set:
+        k, v = assignment(text)
+        values[k] = v
+    for opt, name in MODEL_SHORTHANDS:
+        raw = getattr(args, opt)
+        if raw is None:
+            continue
+        k, v = _model_assignment(f'{name}={raw}')
+        if k in values and values[k] != v:
+            raise ParameterError(k, f'given twice, as --{opt.replace("_", "-")} and --set')
+        values[k] = v
+    return values
+
+
 def _parse_case(text: str) -> tuple[str, dict, dict]:
     """``NAME:KEY=VAL,KEY=VAL`` -> (name, model overrides, sweep overrides)."""
     name, _, body = text.partition(':')
@@ -194,19 +228,7 @@ def _parse_case(text: str) -> tuple[str, dict, dict]:
 
 def _settings(args) -> tuple[dict, dict]:
     """Model overrides and sweep settings from the options, checked one by one."""
-    values: dict[str, Any] = {}
-    for text in args.set:
-        k, v = _model_assignment(text)
-        values[k] = v
-    for opt, name in (('clutch_config', 'clutch_config'), ('excitation', 'excitation'),
-                      ('amplitude', 'excitation_amplitude'), ('dt', 'dt')):
-        raw = getattr(args, opt)
-        if raw is None:
-            continue
-        k, v = _model_assignment(f'{name}={raw}')
-        if k in values and values[k] != v:
-            raise ParameterError(k, f'given twice, as --{opt.replace("_", "-")} and --set')
-        values[k] = v
+    values = model_values(args)
     sweep: dict[str, Any] = {}
     for key, kind in SWEEP_KEYS.items():
         raw = getattr(args, key)
@@ -368,7 +390,8 @@ def _report(job: _Job, rows: list[dict], summary: dict, err) -> None:
               f'multi-valued bands: {band})\n')
     for r in rows:
         if r.get('status', 'ok') != 'ok':
-            err.write(f'{who}sweep stopped by a numerical fault at {r["mesh_frequency_hz"]:.1f} Hz '
+            err.write(f'{who}sweep stopped by a numerical fault at '
+                      f'{r["mesh_frequency_hz"]:.1f} Hz '
                       f'({r["direction"]}): {r["status"].removeprefix("fault: ")}\n')
 
 

@@ -1,9 +1,10 @@
-"""``continuation``: branches of periodic orbits of the gear rig, with their stability.
+r"""
+``continuation``: branches of periodic orbits of the gear rig, with their stability.
 
     continuation --out nc.csv --sweep-csv batch_sweep.csv
-    continuation --parameter clutch_stiffness --start 5e3 --stop 5e5 --clutch-config CB \\
+    continuation --parameter clutch_stiffness --start 5e3 --stop 5e5 --clutch-config CB \
         --set mesh_frequency=2500 --out cb_kc.csv
-    continuation --f-start 2000 --f-stop 3000 --case nc:clutch_config=NC \\
+    continuation --f-start 2000 --f-stop 3000 --case nc:clutch_config=NC \
         --case cb:clutch_config=CB,excitation=driver --cluster local:2 --out br.csv
 
 Writes a CSV (one row per orbit), a JSON of special points beside it (same stem) and a PNG
@@ -24,7 +25,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any, Sequence
 
-from .batch_sweep import CASE_NAME, UsageError, _model_assignment, _number, _Parser
+from .batch_sweep import (CASE_NAME, UsageError, _model_assignment, _number, _Parser,
+                          model_values)
 from ..scale.backend import (EXIT_CLUSTER_LOST, EXIT_TASK_FAILED, ClusterLost, Interrupted,
                              TaskError, run_tasks)
 from ..scale.options import EXIT_TEXT as CLUSTER_EXIT_TEXT, add_cluster_arguments, \
@@ -57,7 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
                              'Floquet stability; writes a CSV per orbit, a JSON of special points '
                              'and a PNG diagram.', epilog=_epilog())
     m = ap.add_argument_group('model (as batch_sweep)')
-    m.add_argument('--clutch-config', metavar='{NC,CI,CO,CB}', help='one-way clutches (default NC)')
+    m.add_argument('--clutch-config', metavar='{NC,CI,CO,CB}',
+                   help='one-way clutches (default NC)')
     m.add_argument('--excitation', metavar='{none,driver,load,both}',
                    help='where the periodic excitation enters (default none)')
     m.add_argument('--amplitude', metavar='M', help='excitation amplitude, m (default 3e-6)')
@@ -96,8 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help='an independent branch: the settings above plus these overrides (model '
                         'parameters, start, stop); repeatable, run in parallel, written to '
                         '<out-stem>_<NAME>.csv/.json/.png')
-    o.add_argument('--jobs', metavar='N', help='processes for --case branches (default: one per '
-                                                'core)')
+    o.add_argument('--jobs', metavar='N',
+                   help='processes for --case branches (default: one per core)')
     add_cluster_arguments(o)
     o.add_argument('--rrd', metavar='FILE.rrd',
                    help='also write a Rerun recording of the branch (ODTE against the '
@@ -114,19 +117,7 @@ def _assignment(text: str, parameter: str) -> tuple[str, Any]:
 
 
 def _values(args, parameter: str) -> dict:
-    values: dict[str, Any] = {}
-    for text in args.set:
-        k, v = _assignment(text, parameter)
-        values[k] = v
-    for opt, name in (('clutch_config', 'clutch_config'), ('excitation', 'excitation'),
-                      ('amplitude', 'excitation_amplitude'), ('dt', 'dt')):
-        raw = getattr(args, opt)
-        if raw is None:
-            continue
-        k, v = _model_assignment(f'{name}={raw}')
-        if k in values and values[k] != v:
-            raise ParameterError(k, f'given twice, as --{opt.replace("_", "-")} and --set')
-        values[k] = v
+    values = model_values(args, lambda text: _assignment(text, parameter))
     if parameter in values:
         raise ParameterError(parameter, 'is the continuation parameter; give its range with '
                                         '--start/--stop, not a value')
@@ -286,7 +277,7 @@ def _rrd_path(text: str | None, case: str | None = None) -> Path | None:
 
 
 def _write_rrd(b: _Branch, result, sweep, err) -> None:
-    """The branch's Rerun recording, when --rrd asked for one (``b.rrd_path``)."""
+    """Write the branch's Rerun recording, when --rrd asked for one (``b.rrd_path``)."""
     path = getattr(b, 'rrd_path', None)
     if path is None:
         return
