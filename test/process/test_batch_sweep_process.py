@@ -63,17 +63,27 @@ def test_sigint_writes_the_points_it_finished(tmp_path):
     """A real SIGINT to the console script: the finished points are on disk, exit 130."""
     import signal
     import time
+    import psutil
+    # a run of one point first: the kernel is compiled and cached, and its CPU time is what
+    # the imports and the start cost on this machine now
+    warm = psutil.Popen([console_script('batch_sweep'), '--f-start', '1000', '--f-stop', '1000',
+                         '--settle-steps', '100', '--average-steps', '100', '--no-analysis',
+                         '--out', str(tmp_path / 'warm.csv')], stderr=subprocess.PIPE)
+    start_cpu = 0.0
+    while warm.poll() is None:
+        start_cpu = max(start_cpu, sum(warm.cpu_times()[:2]))
+        time.sleep(0.05)
+    assert warm.returncode == 0, warm.stderr.read()
     out = tmp_path / 'long.csv'
     proc = subprocess.Popen([console_script('batch_sweep'), '--f-start', '1000', '--f-stop',
                              '5000', '--ratio', '1.001', '--settle-steps', '20000',
                              '--average-steps', '5000', '--direction', 'up', '--no-analysis',
                              '--out', str(out)], stderr=subprocess.PIPE, text=True)
-    # interrupt once the process has worked long enough to be past its imports and several
+    # interrupt once the process has worked long enough to be past its start and several
     # points (CPU time it spent, not a wall-clock guess)
-    import psutil
     child = psutil.Process(proc.pid)
-    deadline = time.monotonic() + 60
-    while sum(child.cpu_times()[:2]) < 3.0 and time.monotonic() < deadline:
+    deadline = time.monotonic() + 120
+    while sum(child.cpu_times()[:2]) < start_cpu + 2.0 and time.monotonic() < deadline:
         time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=30)

@@ -370,7 +370,7 @@ def test_the_orbit_verdict_finds_the_nc_folds(tmp_path):
 
 
 def test_the_orbit_verdict_names_the_bifurcation_that_ends_a_stable_orbit():
-    from gear_rig_sim.orbits.continuation import ContinuationResult
+    from gear_rig_sim.orbits.branch import ContinuationResult
     from gear_rig_sim.study.orbit_cases import stable_orbit_verdict
     f = [1000.0 + 10 * i for i in range(30)]
     rows = [{'mesh_frequency_hz': x, 'branch': 0, 'period_multiple': 1, 'odte_m': 1e-6,
