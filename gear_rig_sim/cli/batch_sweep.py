@@ -207,23 +207,47 @@ def model_values(args, assignment: Callable[[str], tuple[str, Any]] = _model_ass
     return values
 
 
-def _parse_case(text: str) -> tuple[str, dict, dict]:
-    """``NAME:KEY=VAL,KEY=VAL`` -> (name, model overrides, sweep overrides)."""
+def parse_case(text: str, keys: dict, assignment=None) -> tuple[str, dict, dict]:
+    """
+    Read ``NAME:KEY=VAL,KEY=VAL`` into (name, model overrides, overrides of ``keys``).
+
+    ``keys`` maps the run's own keys to their number type; every other key is a model
+    parameter, read by ``assignment`` (``_model_assignment`` unless given).
+    """
+    assignment = assignment or _model_assignment
     name, _, body = text.partition(':')
     name = name.strip()
     if not CASE_NAME.match(name):
         raise ParameterError('case', f'{name!r} is not a case name (letters, digits, _ . -)')
-    values, sweep = {}, {}
+    values, own = {}, {}
     for item in filter(None, (x.strip() for x in body.split(','))):
         key = item.split('=', 1)[0].strip()
-        if key in SWEEP_KEYS:
+        if key in keys:
             if '=' not in item:
                 raise ParameterError(key, 'expected KEY=VALUE')
-            sweep[key] = _number(key, item.split('=', 1)[1], SWEEP_KEYS[key])
+            own[key] = _number(key, item.split('=', 1)[1], keys[key])
         else:
-            k, v = _model_assignment(item)
+            k, v = assignment(item)
             values[k] = v
-    return name, values, sweep
+    return name, values, own
+
+
+def parse_command_line(parser, argv: list, err, prog: str, usage: bool = True):
+    """
+    Parse ``argv``: (args, None), or (None, exit code) once the complaint is written.
+
+    Bad usage gives exit 2 and one line ``PROG: error: ...`` (after the usage when ``usage``);
+    ``--help`` gives its own exit code.
+    """
+    try:
+        return parser.parse_args(argv), None
+    except UsageError as exc:
+        if usage:
+            parser.print_usage(err)
+        err.write(f'{prog}: error: {exc}\n')
+        return None, 2
+    except SystemExit as exc:        # --help
+        return None, int(exc.code or 0)
 
 
 def _settings(args) -> tuple[dict, dict]:
@@ -289,7 +313,7 @@ def _analysis(args) -> AnalysisSettings | None:
 
 def plan_jobs(args) -> list[_Job]:
     values, sweep = _settings(args)
-    cases = [_parse_case(c) for c in args.case]
+    cases = [parse_case(c, SWEEP_KEYS) for c in args.case]
     names = [c[0] for c in cases]
     dup = {n for n in names if names.count(n) > 1}
     if dup:
@@ -398,15 +422,9 @@ def _report(job: _Job, rows: list[dict], summary: dict, err) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     err = sys.stderr
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except UsageError as exc:
-        parser.print_usage(err)
-        err.write(f'{PROG}: error: {exc}\n')
-        return 2
-    except SystemExit as exc:        # --help
-        return int(exc.code or 0)
+    args, code = parse_command_line(build_parser(), argv, err, PROG)
+    if args is None:
+        return code
     try:
         jobs = plan_jobs(args)
         n_proc = _jobs_count(args.jobs)

@@ -25,8 +25,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any, Sequence
 
-from .batch_sweep import (CASE_NAME, UsageError, _model_assignment, _number, _Parser,
-                          model_values)
+from .batch_sweep import (_model_assignment, _number, _Parser, model_values, parse_case,
+                          parse_command_line)
 from ..scale.backend import (EXIT_CLUSTER_LOST, EXIT_TASK_FAILED, ClusterLost, Interrupted,
                              TaskError, run_tasks)
 from ..scale.options import EXIT_TEXT as CLUSTER_EXIT_TEXT, add_cluster_arguments, \
@@ -190,25 +190,14 @@ class _Branch:
 
 
 def _parse_case(text: str, parameter: str) -> tuple[str, dict, dict]:
-    """``NAME:KEY=VAL,...`` -> (name, model overrides, continuation overrides)."""
-    name, _, body = text.partition(':')
-    name = name.strip()
-    if not CASE_NAME.match(name):
-        raise ParameterError('case', f'{name!r} is not a case name (letters, digits, _ . -)')
-    values, cont = {}, {}
-    for item in filter(None, (x.strip() for x in body.split(','))):
-        key = item.split('=', 1)[0].strip()
-        if key in CASE_KEYS:
-            if '=' not in item:
-                raise ParameterError(key, 'expected KEY=VALUE')
-            cont[key] = _number(key, item.split('=', 1)[1], CASE_KEYS[key])
-        else:
-            k, v = _assignment(item, parameter)
-            if k == parameter:
-                raise ParameterError(k, 'is the continuation parameter; give its range with '
-                                        'start=/stop=, not a value')
-            values[k] = v
-    return name, values, cont
+    """Read ``NAME:KEY=VAL,...`` into (name, model overrides, continuation overrides)."""
+    def assignment(item):
+        k, v = _assignment(item, parameter)
+        if k == parameter:
+            raise ParameterError(k, 'is the continuation parameter; give its range with '
+                                    'start=/stop=, not a value')
+        return k, v
+    return parse_case(text, CASE_KEYS, assignment)
 
 
 def _plan(args, values: dict, settings: ContinuationSettings) -> list[_Branch]:
@@ -290,14 +279,9 @@ def _write_rrd(b: _Branch, result, sweep, err) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     err = sys.stderr
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except UsageError as exc:
-        err.write(f'{PROG}: error: {exc}\n')
-        return 2
-    except SystemExit as exc:        # --help
-        return int(exc.code or 0)
+    args, code = parse_command_line(build_parser(), argv, err, PROG, usage=False)
+    if args is None:
+        return code
     try:
         settings = _settings(args)
         values = _values(args, settings.parameter)

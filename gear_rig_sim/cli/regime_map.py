@@ -40,8 +40,8 @@ from ..sweep.grid import frequency_grid
 from ..sweep.results import columns, summary_text, write_csv
 from ..sweep.runner import run_case
 from ..sweep.summary import summarize
-from .batch_sweep import (UsageError, _jobs_count, _number, _Parser, _settings,
-                          add_model_arguments, add_sweep_arguments)
+from .batch_sweep import (_jobs_count, _number, _Parser, _settings, add_model_arguments,
+                          add_sweep_arguments, parse_command_line)
 
 PROG = 'regime_map'
 DEFAULT_OUT = 'regime_map.csv'
@@ -93,15 +93,9 @@ def _paths(out: str, n: int) -> tuple[Path, Path, Path, list[Path]]:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     err = sys.stderr
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except UsageError as exc:
-        parser.print_usage(err)
-        err.write(f'{PROG}: error: {exc}\n')
-        return 2
-    except SystemExit as exc:        # --help
-        return int(exc.code or 0)
+    args, code = parse_command_line(build_parser(), argv, err, PROG)
+    if args is None:
+        return code
     try:
         parameter = regime.check_parameter(args.parameter)
         values = regime.parse_values(parameter, args.values, args.log_range)
