@@ -73,7 +73,7 @@ def per_point_ms(fn, points, repeat=3) -> float:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--quick', action='store_true', help='ratio 1.05 (66 points) instead of 1.01')
     ap.add_argument('--out', type=Path, help='write the side file and figures here')
     ap.add_argument('--repeat', type=int, default=2, help='alternating runs of each (best kept)')

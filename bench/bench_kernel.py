@@ -117,7 +117,7 @@ def rel_dte_diff(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--repeat', type=int, default=10,
                     help='timed runs of the kernel and of C; the best is shown (solve_ivp runs once)')
     ap.add_argument('--ivp-span', type=float, default=0.05, help='solve_ivp span, s')

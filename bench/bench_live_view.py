@@ -131,7 +131,7 @@ def one_run(with_view: bool, seconds: float, domain: int, tmp: Path, index: int,
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--pairs', type=int, default=3)
     ap.add_argument('--seconds', type=float, default=12.0)
     args = ap.parse_args(argv)

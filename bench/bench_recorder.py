@@ -249,7 +249,7 @@ def bench_end_to_end(seconds: float, env: dict, keep: str | None = None,
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--messages', type=int, default=300_000, help='write-path messages')
     ap.add_argument('--seconds', type=float, default=15.0, help='end-to-end wall seconds')
     ap.add_argument('--skip-ros', action='store_true', help='only the write path')

@@ -87,7 +87,7 @@ def timed_pool(items, jobs=2):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--repeats', type=int, default=2)
     ap.add_argument('--tasks', type=int, default=16, help='short sweeps in the overhead batch')
     ap.add_argument('--skip-map', action='store_true', help='leave out part 4')

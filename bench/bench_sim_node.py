@@ -119,7 +119,7 @@ def run(seconds, rtf, extra, domain):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--fast-seconds', type=float, default=15.0)
     ap.add_argument('--realtime-seconds', type=float, default=60.0)
     ap.add_argument('--domain', type=int, default=77)

@@ -64,7 +64,7 @@ def timed(fn):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--skip-parallel', action='store_true', help='only the one-core sweep')
     args = ap.parse_args(argv)
 

@@ -51,7 +51,7 @@ def executable(name: str) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--f-start', type=float, default=1000.0)
     ap.add_argument('--f-stop', type=float, default=5000.0)
     ap.add_argument('--ratio', type=float, default=1.01)

@@ -24,7 +24,7 @@ from bench_recorder import bench_end_to_end, machine     # noqa: E402
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--minutes', type=float, default=10.0)
     ap.add_argument('--rss-slack', type=float, default=20.0, help='allowed RSS growth [MB]')
     ap.add_argument('--json', help='write the results here')

@@ -76,7 +76,7 @@ def set_params(domain, pairs, wait_s):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('-o', '--output', default=str(REPO / 'docs' / 'images' / 'live_view.png'))
     ap.add_argument('--window', default='1400x900')
     ap.add_argument('--width', type=int, default=1400)

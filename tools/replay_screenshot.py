@@ -37,7 +37,7 @@ def free_display() -> int:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('rrd', help='the .rrd to show (e.g. the demo\'s rig.rrd)')
     ap.add_argument('-o', '--output', default=str(REPO / 'docs' / 'images' / 'replay.png'))
     ap.add_argument('--window', default='1400x900', help='viewer window size')

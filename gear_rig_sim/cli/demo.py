@@ -130,7 +130,7 @@ class Proc:
 
 def main(argv=None) -> int:
     ap = OneLineParser(
-        prog='demo', description=__doc__.splitlines()[0] + ' Runs on the ROS domain '
+        prog='demo', description=__doc__.strip().splitlines()[0] + ' Runs on the ROS domain '
         'ROS_DOMAIN_ID if it is set, else on a private one.',
         epilog='exit codes: 0 done; 1 the run failed (a node exited with an error, an '
         'executable is missing, the Rerun conversion failed); 2 bad input (an option, an --out '

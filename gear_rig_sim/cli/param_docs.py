@@ -121,7 +121,7 @@ def targets() -> dict[Path, str]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--write', action='store_true', help='rewrite the generated files')
     args = ap.parse_args(argv)
     stale = []
