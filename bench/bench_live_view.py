@@ -1,4 +1,5 @@
-"""Does live_view slow the rig? The sim's achieved real-time factor with and without it.
+"""
+Does live_view slow the rig? The sim's achieved real-time factor with and without it.
 
     python bench/bench_live_view.py                  # 3 pairs of 12 s runs, fast mode
     python bench/bench_live_view.py --pairs 2 --seconds 8

@@ -1,4 +1,5 @@
-"""A real screenshot of the Rerun viewer fed live by live_view (the README's "Watch it live").
+"""
+A real screenshot of the Rerun viewer fed live by live_view (the README's "Watch it live").
 
     python tools/live_view_screenshot.py [-o docs/images/live_view.png] [--seconds 12]
 

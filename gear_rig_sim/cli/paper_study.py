@@ -1,4 +1,5 @@
-"""``paper_study``: the paper's parametric study (sections 3 and 4) regenerated from offline sweeps,
+"""
+``paper_study``: the paper's parametric study (sections 3 and 4) regenerated from offline sweeps,
 with a claim-by-claim verdict.
 
     paper_study                                  # the paper's settings, every case, all cores
@@ -61,8 +62,10 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 def writable_dir(name: str, path: Path) -> None:
-    """Raise ParameterError unless ``path`` is, or can be made, a directory we can write in.
-    Nothing is left on disk: the nearest existing ancestor is tried with a temporary file."""
+    """
+    Raise ParameterError unless ``path`` is, or can be made, a directory we can write in.
+    Nothing is left on disk: the nearest existing ancestor is tried with a temporary file.
+    """
     probe = path
     while not probe.exists():
         if probe.parent == probe:

@@ -115,7 +115,8 @@ def split_dte_batch(data):
 
 
 def joint_state_fields(data):
-    """(stamp [ns], names, position, velocity, effort) of a serialized sensor_msgs/JointState.
+    """
+    (stamp [ns], names, position, velocity, effort) of a serialized sensor_msgs/JointState.
 
     The three arrays are read-only numpy float64 views into ``data`` (no copy). Raises
     ValueError if the bytes are malformed or cut short.

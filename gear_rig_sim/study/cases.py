@@ -1,4 +1,5 @@
-"""The case catalogue of the paper study: every up-and-down sweep the verdicts read, by name.
+"""
+The case catalogue of the paper study: every up-and-down sweep the verdicts read, by name.
 
 A case is a set of model overrides on Table 1 (``model_defaults``). The values swept (inertia
 factors, backlashes, clutch stiffness multiples, damping ratios) are the constants below; the
@@ -35,6 +36,7 @@ def fmt_num(x: float) -> str:
 @dataclass
 class Case:
     """One sweep of the study: its name (the CSV's stem), model overrides, family and a note."""
+
     name: str
     values: dict
     group: str
@@ -44,6 +46,7 @@ class Case:
 @dataclass(frozen=True)
 class Reading:
     """Another reading of a modelling choice: nominal case -> the case run under this reading."""
+
     key: str
     title: str
     what: str

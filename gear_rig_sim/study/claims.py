@@ -1,4 +1,5 @@
-"""The claim table: every written claim of sections 3 and 4 with the cases it needs and the
+"""
+The claim table: every written claim of sections 3 and 4 with the cases it needs and the
 function that decides it. Figs 3-8 are in :mod:`.claims_configs`, Figs 9-13 in
 :mod:`.claims_parametric`; the section-4 conclusions, which draw on both, are here.
 """

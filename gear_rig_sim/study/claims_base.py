@@ -1,4 +1,5 @@
-"""The vocabulary of the claims: the verdict words and thresholds, the number formats of the
+"""
+The vocabulary of the claims: the verdict words and thresholds, the number formats of the
 evidence, the :class:`Ctx` a claim reads its cases through, and helpers more than one family of
 claims uses.
 

@@ -1,5 +1,7 @@
-"""The claims of Figs 3-8: the conventional system (NC) and the clutch configurations (CB, CI, CO)
-under no, driver and load excitation (claims C1-C16)."""
+"""
+The claims of Figs 3-8: the conventional system (NC) and the clutch configurations (CB, CI, CO)
+under no, driver and load excitation (claims C1-C16).
+"""
 from __future__ import annotations
 
 from ..sweep.summary import runs_of

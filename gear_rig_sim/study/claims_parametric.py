@@ -1,5 +1,7 @@
-"""The claims of Figs 9-13: the parameter families (load inertia, backlash, clutch stiffness,
-clutch damping ratio), each against its nominal case (claims C18-C31)."""
+"""
+The claims of Figs 9-13: the parameter families (load inertia, backlash, clutch stiffness,
+clutch damping ratio), each against its nominal case (claims C18-C31).
+"""
 from __future__ import annotations
 
 import math

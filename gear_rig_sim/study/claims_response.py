@@ -1,4 +1,5 @@
-"""The disputed claims judged by the response analysis and the periodic orbits.
+"""
+The disputed claims judged by the response analysis and the periodic orbits.
 
 "Unsteady" is judged by the response classes of the points (``response/``): a point that is not
 periodic (quasi-periodic or chaotic) is unsteady; period-n with n > 1 is steady but subharmonic
@@ -300,8 +301,10 @@ def c_cb_inertia_steady_classes(ctx):
 
 
 def c_kc_classes(ctx):
-    """C29, C36: CB unsteady above some clutch stiffness, by response class (whole sweep); the
-    typical loop lost."""
+    """
+    C29, C36: CB unsteady above some clutch stiffness, by response class (whole sweep); the
+    typical loop lost.
+    """
     prev = c_kc(ctx)
     avail = [(mult, kc_case('CB', mult)) for mult in KC_MULTIPLES if ctx.has(kc_case('CB', mult))]
     if not ctx.analysed(*[n for _, n in avail]):
@@ -336,8 +339,10 @@ def c_kc_classes(ctx):
 
 
 def c_cb_j10_superharmonic_orders(ctx):
-    """C22: at 10x load inertia the 2x order line rises where fm = fn/2 (and the 3x where
-    fm = fn/3), more than anything else changes."""
+    """
+    C22: at 10x load inertia the 2x order line rises where fm = fn/2 (and the 3x where
+    fm = fn/3), more than anything else changes.
+    """
     prev = c_cb_j10_superharmonic(ctx)
     crit = 'the ODTE ratio 10x / 1x within fn/2 ± 20 %'
     pairs = [(inertia_case('CB', e, 10.0), f'CB_{e}') for e in ('driver', 'load')]

@@ -1,4 +1,5 @@
-"""The figures of the paper study, one PNG per figure key (fig03..fig13 and ``alt``).
+"""
+The figures of the paper study, one PNG per figure key (fig03..fig13 and ``alt``).
 
 :data:`FIGURES` is the table: each key maps to a :class:`FigureSpec` with its title, the cases it
 plots (which is also what ``--only`` runs) and the function that draws it. A figure none of whose
@@ -140,8 +141,10 @@ def _odte_and_dte(study, case, ref=None):
 
 
 def _displacements(study, cfg, with_odte=False):
-    """Gear 1 and gear 2 displacement over the sweep time, by excitation; with_odte (CB): an ODTE
-    panel first and the NC case of each excitation dotted for contrast."""
+    """
+    Gear 1 and gear 2 displacement over the sweep time, by excitation; with_odte (CB): an ODTE
+    panel first and the NC case of each excitation dotted for contrast.
+    """
     fig, ax = _subplots(1, 3 if with_odte else 2, figsize=(15 if with_odte else 11, 4.2))
     names = [f'{cfg}_{e}' for e in ('none', 'driver', 'load')]
     i = 0
@@ -207,8 +210,10 @@ def _backlash(study):
 
 
 def _clutch_stiffness(study):
-    """(a) CB ODTE by clutch stiffness, (b) how much of each window the input clutch is
-    disengaged, (c) CI and CO at 1x and the high multiple."""
+    """
+    (a) CB ODTE by clutch stiffness, (b) how much of each window the input clutch is
+    disengaged, (c) CI and CO at 1x and the high multiple.
+    """
     fig, ax = _subplots(1, 3, figsize=(17, 4.8))
     names = [kc_case('CB', m) for m in KC_MULTIPLES]
     labs = [f'Kc = {fmt_num(m)}x' for m in KC_MULTIPLES]
@@ -258,8 +263,11 @@ def _readings(study):
 # ------------------------------------------------------------------------------------ the table
 
 class FigureSpec(NamedTuple):
-    """A figure: its title, the cases it plots (what ``--only`` runs for it) and the function
-    that draws it from the study, returning the matplotlib figure."""
+    """
+    A figure: its title, the cases it plots (what ``--only`` runs for it) and the function
+    that draws it from the study, returning the matplotlib figure.
+    """
+
     title: str
     cases: list[str]
     draw: Callable[['Study'], object]
@@ -342,9 +350,11 @@ def make_figures(study: Study, figs: list[str]) -> dict[str, str]:
 
 
 def make_orbit_figures(study: Study) -> dict[str, str]:
-    """The response diagrams of the traced branches (``orbits.output.plot``: stable solid,
+    """
+    The response diagrams of the traced branches (``orbits.output.plot``: stable solid,
     unstable dashed, special points marked) over the case's up and down sweep points; returns
-    figure key -> PNG file name."""
+    figure key -> PNG file name.
+    """
     from ..orbits import output as orbit_output
     from .orbit_cases import ORBIT_FIGURES
 

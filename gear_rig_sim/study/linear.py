@@ -1,5 +1,7 @@
-"""What the linearised model says (teeth and clutches engaged): the numbers the verdicts set the
-sweeps against, computed from the model rather than from sweep rows."""
+"""
+What the linearised model says (teeth and clutches engaged): the numbers the verdicts set the
+sweeps against, computed from the model rather than from sweep rows.
+"""
 from __future__ import annotations
 
 import math
@@ -12,8 +14,10 @@ from .cases import KC_NOM
 
 
 def mesh_mode_frequency(values: dict) -> float:
-    """Frequency (Hz) of the linearised mode (teeth and clutches engaged) that stores the largest
-    fraction of its strain energy in the mesh: the mesh mode, whatever the clutch stiffness."""
+    """
+    Frequency (Hz) of the linearised mode (teeth and clutches engaged) that stores the largest
+    fraction of its strain energy in the mesh: the mesh mode, whatever the clutch stiffness.
+    """
     m, k, _ = linear_system(values)
     r1, r2 = values['gear1_base_radius'], values['gear2_base_radius']
     s = 1.0 / np.sqrt(np.diag(m))                  # M is diagonal
@@ -49,9 +53,11 @@ def kc_dt_limit_multiple(dt: float) -> float:
 
 
 def excitation_transfer(cfg: str, side: str, f_lo: float, f_hi: float, n: int = 41) -> dict:
-    """|gear-1 vibration| / Theta of the linearised system (teeth, clutches engaged) under the
+    """
+    |gear-1 vibration| / Theta of the linearised system (teeth, clutches engaged) under the
     model's excitation (prescribed driver with an input clutch, else a torque ripple J Theta w^2),
-    over shaft frequencies f_lo..f_hi Hz."""
+    over shaft frequencies f_lo..f_hi Hz.
+    """
     v = model_defaults()
     v['clutch_config'] = cfg
     mm, kk, cc = linear_system(v)

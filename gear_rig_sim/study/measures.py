@@ -1,4 +1,5 @@
-"""The measures behind the verdicts: pure functions of the sweep rows of a case (as read back from
+"""
+The measures behind the verdicts: pure functions of the sweep rows of a case (as read back from
 its CSV), and :func:`analyse_case`, which gathers them into the metrics of one case.
 
 The branch, jump and multi-valued-band primitives are :mod:`gear_rig_sim.sweep.summary`'s, so a
@@ -34,7 +35,8 @@ def _on_common_frequencies(fa, va, fb, vb) -> list[tuple[float, float, float]]:
 
 
 def paired(rows_a, rows_b, direction, key='odte_m'):
-    """(freqs, a, b) of two cases on the frequencies both have, one direction, in increasing
+    """
+    (freqs, a, b) of two cases on the frequencies both have, one direction, in increasing
     frequency.
 
     The summary pairs the up and down branches of ONE case (:func:`multivalued_bands`); the
@@ -59,7 +61,8 @@ def count_lower(rows_a, rows_b, key='odte_m') -> tuple[int, int]:
 
 
 def multivalued_intervals(rows, tolerance=BAND_TOLERANCE, gap=1) -> list[dict]:
-    """Contiguous frequency runs where the branches differ (relative > tolerance).
+    """
+    Contiguous frequency runs where the branches differ (relative > tolerance).
 
     The runs are the summary's :func:`multivalued_bands`, the same test of "the branches
     differ". Two things are the study's own: runs separated by at most ``gap`` agreeing grid
@@ -89,11 +92,13 @@ def multivalued_intervals(rows, tolerance=BAND_TOLERANCE, gap=1) -> list[dict]:
 
 
 def reversals(freqs, vals, lo=None, hi=None) -> list[float]:
-    """Frequencies of interior points (in sweep order) that stand REVERSAL_RATIO above or below
+    """
+    Frequencies of interior points (in sweep order) that stand REVERSAL_RATIO above or below
     both neighbours; restricted to [lo, hi] when given (all three points inside).
 
     A one-point spike up and back is below the summary's jump ratio yet is the chatter the paper
-    calls unsteady; the summary has no such measure."""
+    calls unsteady; the summary has no such measure.
+    """
     out = []
     t = math.log(REVERSAL_RATIO)
     for i in range(1, len(vals) - 1):
@@ -110,12 +115,14 @@ def reversals(freqs, vals, lo=None, hi=None) -> list[float]:
 
 
 def merge_jumps(jumps) -> list[dict]:
-    """Jumps of the same kind on consecutive grid steps as one (a transition spread over two
+    """
+    Jumps of the same kind on consecutive grid steps as one (a transition spread over two
     points is one jump).
 
     Applied to :func:`find_jumps`' output, which reports every neighbour pair over the ratio and
     stays as the summary and the figures' jump marks show it; only the counting of interior
-    (repeated) jumps needs the merged view."""
+    (repeated) jumps needs the merged view.
+    """
     out: list[dict] = []
     for j in jumps:
         last = out[-1] if out else None
@@ -145,9 +152,11 @@ def _log_dist(f, lo, hi) -> float:
 
 
 def pick_primary(intervals, fn) -> dict | None:
-    """The overlap band of the primary resonance: of the intervals that end below 1.05 fn (a
+    """
+    The overlap band of the primary resonance: of the intervals that end below 1.05 fn (a
     softening loop lies below the linear mesh-mode frequency fn), the highest; without one, the
-    interval nearest fn in log frequency."""
+    interval nearest fn in log frequency.
+    """
     if not intervals:
         return None
     below = [iv for iv in intervals if iv['hi_hz'] <= 1.05 * fn]
@@ -262,8 +271,10 @@ def analyse_case(rows: list[dict], values: dict, settings: dict) -> dict:
 
 
 def grows(m, g='gear1') -> bool:
-    """'Increases with time': |displacement| rises at >= 60 % of the steps between points and
-    ends at least twice where it started."""
+    """
+    'Increases with time': |displacement| rises at >= 60 % of the steps between points and
+    ends at least twice where it started.
+    """
     return (m.get(f'{g}_growth_fraction', 0) >= 0.6
             and abs(m.get(f'{g}_final_rad', 0)) >= 2 * abs(m.get(f'{g}_first_rad', 0)))
 
@@ -321,8 +332,10 @@ def has_analysis(rows) -> bool:
 
 
 def class_kind(cls: str) -> str:
-    """'steady' (period-1), 'subharmonic' (period-n, n > 1: steady, but repeating only every n
-    forcing periods), 'unsteady' (quasi-periodic, chaotic) or 'undetermined'."""
+    """
+    'steady' (period-1), 'subharmonic' (period-n, n > 1: steady, but repeating only every n
+    forcing periods), 'unsteady' (quasi-periodic, chaotic) or 'undetermined'.
+    """
     if cls == 'period-1':
         return 'steady'
     if cls.startswith('period-'):
@@ -337,10 +350,12 @@ def _in_band(f, lo, hi) -> bool:
 
 
 def class_census(rows, lo=None, hi=None) -> dict:
-    """The response classes of each sweep direction over [lo, hi] (all points when lo is None):
+    """
+    The response classes of each sweep direction over [lo, hi] (all points when lo is None):
     per direction the counts by class, the points, the non-periodic and the subharmonic points
     (their frequencies), the undetermined points, and whether the direction is unsteady
-    (at least UNSTEADY_MIN_POINTS non-periodic points). Fault rows are left out."""
+    (at least UNSTEADY_MIN_POINTS non-periodic points). Fault rows are left out.
+    """
     out: dict[str, Any] = {}
     for d in ('up', 'down'):
         pts = sorted((r for r in rows if r['direction'] == d and r.get('status', 'ok') == 'ok'
@@ -373,8 +388,10 @@ def order_line(rows, direction, order):
 
 
 def _prominent_peaks(v, factor):
-    """Indices of the interior local maxima of v (> 0) whose prominence (peak over the higher
-    of the lowest points on either side before a higher value) is at least ``factor``."""
+    """
+    Indices of the interior local maxima of v (> 0) whose prominence (peak over the higher
+    of the lowest points on either side before a higher value) is at least ``factor``.
+    """
     out = []
     for i in range(1, len(v) - 1):
         if not (v[i] > 0 and v[i] >= v[i - 1] and v[i] > v[i + 1]):
@@ -394,7 +411,8 @@ def _prominent_peaks(v, factor):
 
 
 def order_peaks(rows, fn, ratio, orders=(0.5, 1.0, 2.0, 3.0), factor=PEAK_PROMINENCE) -> dict:
-    """Resonance peaks of the order amplitudes, per sweep direction.
+    """
+    Resonance peaks of the order amplitudes, per sweep direction.
 
     Each order line, raised to the floor (ORDER_FLOOR of the largest order amplitude of the
     case, both directions), gives its prominent interior maxima (:func:`_prominent_peaks`),
@@ -433,9 +451,11 @@ def order_peaks(rows, fn, ratio, orders=(0.5, 1.0, 2.0, 3.0), factor=PEAK_PROMIN
 
 
 def order_ratio(rows_a, rows_b, order, lo=None, hi=None, floor=0.0) -> dict:
-    """The largest ratio a/b of one order line at common points (both directions), within
+    """
+    The largest ratio a/b of one order line at common points (both directions), within
     [lo, hi] and anywhere; points where both amplitudes are below ``floor`` are left out (the
-    ratio of two lines at the numerical floor means nothing)."""
+    ratio of two lines at the numerical floor means nothing).
+    """
     best_in, best_all = (0.0, None), (0.0, None)
     col = ORDER_COLUMNS[order]
     for d in ('up', 'down'):

@@ -1,4 +1,5 @@
-"""The periodic-orbit side of the study: the continuation branches of a few cases, written beside
+"""
+The periodic-orbit side of the study: the continuation branches of a few cases, written beside
 the sweep CSVs and read back, and the measures the orbit verdicts take from a branch.
 
 A branch is ``orbits.continue_branch`` over the sweep's frequency range, from the case's
@@ -55,8 +56,10 @@ def _meta(res: ContinuationResult) -> dict:
 
 def run_orbits(cases: list[Case], settings: dict, out: Path,
                log: Callable[[str], None]) -> dict:
-    """Trace the branch of every case of ORBIT_CASES among ``cases`` and write its CSV and JSON;
-    returns the status by case (``ok`` with the file names, or the error)."""
+    """
+    Trace the branch of every case of ORBIT_CASES among ``cases`` and write its CSV and JSON;
+    returns the status by case (``ok`` with the file names, or the error).
+    """
     status: dict[str, dict] = {}
     todo = [c for c in cases if c.name in ORBIT_CASES]
     if todo:
@@ -100,8 +103,10 @@ def _f(r: dict, col: str) -> float:
 
 
 def stable_runs(res: ContinuationResult, period_multiple: int = 1) -> list[dict]:
-    """Stretches of consecutive stable orbits (of period ``period_multiple`` T) along each
-    branch, as frequency intervals [lo, hi] with the branch and the ODTE range."""
+    """
+    Stretches of consecutive stable orbits (of period ``period_multiple`` T) along each
+    branch, as frequency intervals [lo, hi] with the branch and the ODTE range.
+    """
     col = res.column
     out = []
     for b in sorted({r['branch'] for r in res.rows}):
@@ -138,9 +143,11 @@ def covered_range(res: ContinuationResult) -> tuple[float, float] | None:
 
 
 def ending_points(res: ContinuationResult, lo: float, hi: float, rel: float = 2e-3) -> list:
-    """The special points (of ENDING_KINDS, on a period-1 branch) that end the stable stretches
+    """
+    The special points (of ENDING_KINDS, on a period-1 branch) that end the stable stretches
     at the edges of the gap [lo, hi]: for each edge the one nearest it within the gap (widened
-    by ``rel``); between the last stable orbit and the first unstable one lies the bifurcation."""
+    by ``rel``); between the last stable orbit and the first unstable one lies the bifurcation.
+    """
     cand = [sp for sp in res.special_points if sp['kind'] in ENDING_KINDS
             and sp.get('period_multiple', 1) == 1
             and lo * (1 - rel) <= float(sp[res.column]) <= hi * (1 + rel)]
@@ -154,7 +161,8 @@ def ending_points(res: ContinuationResult, lo: float, hi: float, rel: float = 2e
 
 
 def stable_orbit_verdict(res: ContinuationResult, lo: float, hi: float) -> dict:
-    """Whether a stable period-1 orbit exists at every frequency of [lo, hi], over the part of
+    """
+    Whether a stable period-1 orbit exists at every frequency of [lo, hi], over the part of
     it the branch covers.
 
     Returns the covered part, the stable stretches that overlap the band, the largest number of
@@ -207,8 +215,10 @@ def folds(res: ContinuationResult) -> list[float]:
 
 
 def resonance_peak(res: ContinuationResult) -> dict | None:
-    """The largest ODTE along the period-1 branches: where, how large, stable or not, and the
-    nearest fold (the upper branch of a softening resonance peaks at its fold)."""
+    """
+    The largest ODTE along the period-1 branches: where, how large, stable or not, and the
+    nearest fold (the upper branch of a softening resonance peaks at its fold).
+    """
     rows = [r for r in res.rows if r['period_multiple'] == 1]
     if not rows:
         return None

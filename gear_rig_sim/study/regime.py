@@ -1,4 +1,5 @@
-"""Regime maps: up/down sweeps over mesh frequency for a row of values of one model parameter,
+"""
+Regime maps: up/down sweeps over mesh frequency for a row of values of one model parameter,
 laid out as 2-D maps (mesh frequency x parameter value).
 
 One up/down sweep per parameter value is one task (``scale.run_tasks``); :func:`specs` makes
@@ -139,8 +140,10 @@ def _disengaged(r: dict | None) -> float:
 
 def map_rows(values: Sequence[float], grid: Sequence[float],
              results: Sequence[list[dict] | None]) -> list[dict]:
-    """The tidy map: one row per (value, grid frequency); NaN / '' where a sweep has no point
-    (it faulted before, or its task failed)."""
+    """
+    The tidy map: one row per (value, grid frequency); NaN / '' where a sweep has no point
+    (it faulted before, or its task failed).
+    """
     out = []
     for j, (v, rows) in enumerate(zip(values, results)):
         up = _by_freq(rows or [], 'up')
@@ -170,8 +173,10 @@ def map_rows(values: Sequence[float], grid: Sequence[float],
 
 
 def write_map_csv(rows: list[dict], path) -> None:
-    """The tidy map; floats as ``repr`` (the sweep CSV's rule), so the same map is the same
-    bytes whichever backend ran it."""
+    """
+    The tidy map; floats as ``repr`` (the sweep CSV's rule), so the same map is the same
+    bytes whichever backend ran it.
+    """
     with open(path, 'w', newline='') as fh:
         w = csv.DictWriter(fh, fieldnames=MAP_COLUMNS)
         w.writeheader()
@@ -203,8 +208,10 @@ def _edges(x: np.ndarray, log: bool) -> np.ndarray:
 
 def plot_map(rows: list[dict], values: Sequence[float], grid: Sequence[float], parameter: str,
              path, title: str = '') -> None:
-    """One 3x3 figure: ODTE up / down / multi-valued band; contact regime up / down; clutch
-    disengagement up / down; response class up / down."""
+    """
+    One 3x3 figure: ODTE up / down / multi-valued band; contact regime up / down; clutch
+    disengagement up / down; response class up / down.
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt

@@ -1,4 +1,5 @@
-"""The study's outputs besides the CSVs and figures: the verdict page (``paper_reproduction.md``),
+"""
+The study's outputs besides the CSVs and figures: the verdict page (``paper_reproduction.md``),
 its observations, and ``results.json`` with every number a verdict uses.
 
 Everything on the page is computed from the study's results; nothing is typed in by hand, so the

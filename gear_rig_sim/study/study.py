@@ -1,4 +1,5 @@
-"""The study: which cases to run, running them (in parallel, one CSV each), and the
+"""
+The study: which cases to run, running them (in parallel, one CSV each), and the
 :class:`Study` that reads the CSVs back, measures every case and evaluates the claims.
 
 The analysis always reads the CSVs back rather than the rows in memory, so every number the page
@@ -28,8 +29,10 @@ from .orbit_cases import read_orbits
 
 
 def select_cases(only: list[str]) -> tuple[list[Case], list[str]]:
-    """The cases the figures named in ``only`` need (all cases when empty), in run order, and the
-    figure keys in the order given."""
+    """
+    The cases the figures named in ``only`` need (all cases when empty), in run order, and the
+    figure keys in the order given.
+    """
     cases = build_cases()
     if not only:
         return cases, list(FIGURES)
@@ -54,7 +57,8 @@ def _write_side(path: Path, rows: list[dict], side: list[dict], spec: SweepSpec)
 def run_cases(cases: list[Case], settings: dict, out: Path, jobs: int | None,
               log: Callable[[str], None], cluster: Cluster | None = None,
               progress_stream=None) -> tuple[dict, dict]:
-    """Sweep every case up and down (on ``jobs`` processes, or as Dask tasks on ``cluster``),
+    """
+    Sweep every case up and down (on ``jobs`` processes, or as Dask tasks on ``cluster``),
     with the response analysis (``AnalysisSettings()``) in the sweep loop, and write
     ``out/<case>.csv`` (with the analysis columns) and its side file ``out/<case>_spectra.npz``
     as each case arrives.
@@ -148,8 +152,10 @@ class Study:
                 self.orbits[name] = read_orbits(self.out, st)
 
     def evaluate(self) -> list[dict]:
-        """Every claim under the default reading and, where a reading substitutes one of the
-        claim's cases and all its cases are available under it, under that reading too."""
+        """
+        Every claim under the default reading and, where a reading substitutes one of the
+        claim's cases and all its cases are available under it, under that reading too.
+        """
         out = []
         for cl in CLAIMS:
             ctx = Ctx(self)
