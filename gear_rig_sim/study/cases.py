@@ -29,7 +29,7 @@ B_NOM_UM = 200.0
 
 
 def fmt_num(x: float) -> str:
-    """A case value as it appears in case names and labels: 2.0 -> '2', 0.5 -> '0.5'."""
+    """Format a case value as it appears in case names and labels: 2.0 -> '2', 0.5 -> '0.5'."""
     return str(int(x)) if float(x).is_integer() else f'{x:g}'
 
 
@@ -158,5 +158,5 @@ def build_cases() -> list[Case]:
 
 
 def inertia_cases(cfg: str, exc: str) -> list[str]:
-    """The load-inertia family of one configuration and excitation, smallest inertia first."""
+    """Return the load-inertia case names of one configuration and excitation, smallest first."""
     return [inertia_case(cfg, exc, m) for m in LOAD_INERTIA_FACTORS]

@@ -1,7 +1,9 @@
 """
-The claim table: every written claim of sections 3 and 4 with the cases it needs and the
-function that decides it. Figs 3-8 are in :mod:`.claims_configs`, Figs 9-13 in
-:mod:`.claims_parametric`; the section-4 conclusions, which draw on both, are here.
+The claim table: every written claim of sections 3 and 4, its cases and its deciding function.
+
+Each claim comes with the cases it needs and the function that decides it. Figs 3-8 are in
+:mod:`.claims_configs`, Figs 9-13 in :mod:`.claims_parametric`; the section-4 conclusions, which
+draw on both, are here.
 """
 from __future__ import annotations
 

@@ -1,7 +1,8 @@
 """
-The vocabulary of the claims: the verdict words and thresholds, the number formats of the
-evidence, the :class:`Ctx` a claim reads its cases through, and helpers more than one family of
-claims uses.
+The vocabulary of the claims: verdicts, thresholds, number formats, the Ctx and shared helpers.
+
+The verdict words and thresholds, the number formats of the evidence, the :class:`Ctx` a claim
+reads its cases through, and helpers more than one family of claims uses.
 
 A claim function takes a :class:`Ctx` and returns ``(verdict, evidence text, numbers)``. It names
 cases by their nominal names; the Ctx maps them to another reading's cases when the claim is
@@ -80,11 +81,11 @@ class Ctx:
         return self.study.results.get(self.name(n), {'status': 'not run'})
 
     def orbit(self, n: str):
-        """The case's continuation branch (a ContinuationResult), or None."""
+        """Return the case's continuation branch (a ContinuationResult), or None."""
         return getattr(self.study, 'orbits', {}).get(self.name(n))
 
     def analysed(self, *names: str) -> bool:
-        """True when every case's CSV carries the response-analysis columns."""
+        """Return True when every case's CSV carries the response-analysis columns."""
         return all(self.m(n).get('analysis') for n in names)
 
 

@@ -1,6 +1,8 @@
 """
-The claims of Figs 3-8: the conventional system (NC) and the clutch configurations (CB, CI, CO)
-under no, driver and load excitation (claims C1-C16).
+The claims of Figs 3-8 (claims C1-C16): the conventional system and the clutch configurations.
+
+The conventional system (NC) and the clutch configurations (CB, CI, CO) under no, driver and
+load excitation.
 """
 from __future__ import annotations
 

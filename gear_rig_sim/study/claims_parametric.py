@@ -1,6 +1,7 @@
 """
-The claims of Figs 9-13: the parameter families (load inertia, backlash, clutch stiffness,
-clutch damping ratio), each against its nominal case (claims C18-C31).
+The claims of Figs 9-13 (claims C18-C31): the parameter families, each against its nominal case.
+
+The families: load inertia, backlash, clutch stiffness and clutch damping ratio.
 """
 from __future__ import annotations
 
@@ -311,7 +312,11 @@ def loop_gone(ctx, n, nominal) -> bool:
 
 
 def _above_threshold(series):
-    """True if the flags are False up to some point and True from there on (at least one True)."""
+    """
+    Return True if the flags are False up to some point and True from there on.
+
+    At least one flag must be True.
+    """
     flags = [u for _, u in series]
     return any(flags) and all(flags[flags.index(True):])
 

@@ -80,7 +80,7 @@ def _finish(v: str, ev: str, nums: dict, prev: tuple, criterion: str, why: str) 
 
 
 def orbit_s(ctx, n: str, band) -> tuple[str, dict | None]:
-    """What the case's branch says about stable period-1 orbits over the band."""
+    """Return what the case's branch says about stable period-1 orbits over the band."""
     res = ctx.orbit(n)
     if res is None:
         return f'No continuation branch was traced for {ctx.name(n)}.', None
@@ -302,8 +302,9 @@ def c_cb_inertia_steady_classes(ctx):
 
 def c_kc_classes(ctx):
     """
-    C29, C36: CB unsteady above some clutch stiffness, by response class (whole sweep); the
-    typical loop lost.
+    C29, C36: CB unsteady above some clutch stiffness, by response class; the typical loop lost.
+
+    The response classes are those of the whole sweep.
     """
     prev = c_kc(ctx)
     avail = [(mult, kc_case('CB', mult)) for mult in KC_MULTIPLES if ctx.has(kc_case('CB', mult))]
@@ -340,8 +341,9 @@ def c_kc_classes(ctx):
 
 def c_cb_j10_superharmonic_orders(ctx):
     """
-    C22: at 10x load inertia the 2x order line rises where fm = fn/2 (and the 3x where
-    fm = fn/3), more than anything else changes.
+    C22: at 10x load inertia the superharmonic order lines rise, more than anything else changes.
+
+    The 2x order line rises where fm = fn/2 (and the 3x where fm = fn/3).
     """
     prev = c_cb_j10_superharmonic(ctx)
     crit = 'the ODTE ratio 10x / 1x within fn/2 ± 20 %'

@@ -133,7 +133,7 @@ def _subplots(*args, **kwargs):
 # ------------------------------------------------------------------------------ one per figure
 
 def _odte_and_dte(study, case, ref=None):
-    """(a) the ODTE of one case, over a reference case in grey; (b) its DTE max, mean and min."""
+    """Draw (a) the ODTE of one case, over a reference case in grey; (b) its DTE max, mean, min."""
     fig, ax = _subplots(1, 2, figsize=(11, 4.2))
     _odte_panel(ax[0], study, [case], [case], '(a) ODTE', ref=ref)
     _dte_panel(ax[1], study, case, f'(b) DTE, {case}')
@@ -142,8 +142,10 @@ def _odte_and_dte(study, case, ref=None):
 
 def _displacements(study, cfg, with_odte=False):
     """
-    Gear 1 and gear 2 displacement over the sweep time, by excitation; with_odte (CB): an ODTE
-    panel first and the NC case of each excitation dotted for contrast.
+    Draw the gear 1 and gear 2 displacement over the sweep time, by excitation.
+
+    With with_odte (CB): an ODTE panel first and the NC case of each excitation dotted for
+    contrast.
     """
     fig, ax = _subplots(1, 3 if with_odte else 2, figsize=(15 if with_odte else 11, 4.2))
     names = [f'{cfg}_{e}' for e in ('none', 'driver', 'load')]
@@ -211,6 +213,8 @@ def _backlash(study):
 
 def _clutch_stiffness(study):
     """
+    Draw the clutch stiffness figure: CB ODTE, input clutch disengagement, CI and CO.
+
     (a) CB ODTE by clutch stiffness, (b) how much of each window the input clutch is
     disengaged, (c) CI and CO at 1x and the high multiple.
     """
@@ -264,8 +268,10 @@ def _readings(study):
 
 class FigureSpec(NamedTuple):
     """
-    A figure: its title, the cases it plots (what ``--only`` runs for it) and the function
-    that draws it from the study, returning the matplotlib figure.
+    A figure: its title, the cases it plots and the function that draws it.
+
+    The cases are also what ``--only`` runs for the figure; the function draws it from the
+    study and returns the matplotlib figure.
     """
 
     title: str
@@ -351,9 +357,10 @@ def make_figures(study: Study, figs: list[str]) -> dict[str, str]:
 
 def make_orbit_figures(study: Study) -> dict[str, str]:
     """
-    The response diagrams of the traced branches (``orbits.output.plot``: stable solid,
-    unstable dashed, special points marked) over the case's up and down sweep points; returns
-    figure key -> PNG file name.
+    Draw the response diagrams of the traced branches over the case's sweep points.
+
+    ``orbits.output.plot``: stable solid, unstable dashed, special points marked, over the case's
+    up and down sweep points. Return figure key -> PNG file name.
     """
     from ..orbits import output as orbit_output
     from .orbit_cases import ORBIT_FIGURES

@@ -1,6 +1,8 @@
 """
-What the linearised model says (teeth and clutches engaged): the numbers the verdicts set the
-sweeps against, computed from the model rather than from sweep rows.
+What the linearised model says (teeth and clutches engaged), for the verdicts.
+
+The numbers the verdicts set the sweeps against, computed from the model rather than from sweep
+rows.
 """
 from __future__ import annotations
 
@@ -15,8 +17,10 @@ from .cases import KC_NOM
 
 def mesh_mode_frequency(values: dict) -> float:
     """
-    Frequency (Hz) of the linearised mode (teeth and clutches engaged) that stores the largest
-    fraction of its strain energy in the mesh: the mesh mode, whatever the clutch stiffness.
+    Return the frequency (Hz) of the mesh mode of the linearised model.
+
+    The mesh mode is the linearised mode (teeth and clutches engaged) that stores the largest
+    fraction of its strain energy in the mesh, whatever the clutch stiffness.
     """
     m, k, _ = linear_system(values)
     r1, r2 = values['gear1_base_radius'], values['gear2_base_radius']
@@ -54,9 +58,11 @@ def kc_dt_limit_multiple(dt: float) -> float:
 
 def excitation_transfer(cfg: str, side: str, f_lo: float, f_hi: float, n: int = 41) -> dict:
     """
-    |gear-1 vibration| / Theta of the linearised system (teeth, clutches engaged) under the
-    model's excitation (prescribed driver with an input clutch, else a torque ripple J Theta w^2),
-    over shaft frequencies f_lo..f_hi Hz.
+    Return the smallest and largest |gear-1 vibration| / Theta over f_lo..f_hi Hz.
+
+    Of the linearised system (teeth, clutches engaged) under the model's excitation (prescribed
+    driver with an input clutch, else a torque ripple J Theta w^2), at ``n`` geometrically spaced
+    shaft frequencies f_lo..f_hi Hz.
     """
     v = model_defaults()
     v['clutch_config'] = cfg

@@ -1,6 +1,8 @@
 """
-The measures behind the verdicts: pure functions of the sweep rows of a case (as read back from
-its CSV), and :func:`analyse_case`, which gathers them into the metrics of one case.
+The measures behind the verdicts, as pure functions of the sweep rows of a case.
+
+The rows are those read back from the case's CSV; :func:`analyse_case` gathers the measures into
+the metrics of one case.
 
 The branch, jump and multi-valued-band primitives are :mod:`gear_rig_sim.sweep.summary`'s, so a
 jump or band here is the one ``batch_sweep`` and ``sweep_node`` report. What is defined here is
@@ -36,12 +38,11 @@ def _on_common_frequencies(fa, va, fb, vb) -> list[tuple[float, float, float]]:
 
 def paired(rows_a, rows_b, direction, key='odte_m'):
     """
-    (freqs, a, b) of two cases on the frequencies both have, one direction, in increasing
-    frequency.
+    Return (freqs, a, b) of two cases on the frequencies both have, in one sweep direction.
 
-    The summary pairs the up and down branches of ONE case (:func:`multivalued_bands`); the
-    verdicts compare two cases (CB against NC, a parameter value against its nominal) point by
-    point, which the summary has no function for.
+    The frequencies are in increasing order. The summary pairs the up and down branches of ONE case
+    (:func:`multivalued_bands`); the verdicts compare two cases (CB against NC, a parameter value
+    against its nominal) point by point, which the summary has no function for.
     """
     trip = _on_common_frequencies(*branch(rows_a, direction, key), *branch(rows_b, direction, key))
     if not trip:
@@ -93,8 +94,9 @@ def multivalued_intervals(rows, tolerance=BAND_TOLERANCE, gap=1) -> list[dict]:
 
 def reversals(freqs, vals, lo=None, hi=None) -> list[float]:
     """
-    Frequencies of interior points (in sweep order) that stand REVERSAL_RATIO above or below
-    both neighbours; restricted to [lo, hi] when given (all three points inside).
+    Return the frequencies of interior points REVERSAL_RATIO above or below both neighbours.
+
+    The points are in sweep order; restricted to [lo, hi] when given (all three points inside).
 
     A one-point spike up and back is below the summary's jump ratio yet is the chatter the paper
     calls unsteady; the summary has no such measure.
@@ -116,12 +118,11 @@ def reversals(freqs, vals, lo=None, hi=None) -> list[float]:
 
 def merge_jumps(jumps) -> list[dict]:
     """
-    Jumps of the same kind on consecutive grid steps as one (a transition spread over two
-    points is one jump).
+    Merge jumps of the same kind on consecutive grid steps into one.
 
-    Applied to :func:`find_jumps`' output, which reports every neighbour pair over the ratio and
-    stays as the summary and the figures' jump marks show it; only the counting of interior
-    (repeated) jumps needs the merged view.
+    A transition spread over two points is one jump. Applied to :func:`find_jumps`' output, which
+    reports every neighbour pair over the ratio and stays as the summary and the figures' jump
+    marks show it; only the counting of interior (repeated) jumps needs the merged view.
     """
     out: list[dict] = []
     for j in jumps:
@@ -153,9 +154,10 @@ def _log_dist(f, lo, hi) -> float:
 
 def pick_primary(intervals, fn) -> dict | None:
     """
-    The overlap band of the primary resonance: of the intervals that end below 1.05 fn (a
-    softening loop lies below the linear mesh-mode frequency fn), the highest; without one, the
-    interval nearest fn in log frequency.
+    Return the overlap band of the primary resonance, picked from ``intervals``.
+
+    Of the intervals that end below 1.05 fn (a softening loop lies below the linear mesh-mode
+    frequency fn), the highest; without one, the interval nearest fn in log frequency.
     """
     if not intervals:
         return None
@@ -255,7 +257,8 @@ def analyse_case(rows: list[dict], values: dict, settings: dict) -> dict:
             fr = col(f'clutch_{side}_disengaged_fraction')
             m[f'clutch_{side}_max_disengaged_fraction'] = float(fr.max())
             m[f'clutch_{side}_disengaged_points'] = int(np.sum(fr > 0))
-            m[f'clutch_{side}_disengage_events'] = int(col(f'clutch_{side}_disengage_events').sum())
+            m[f'clutch_{side}_disengage_events'] = int(
+                col(f'clutch_{side}_disengage_events').sum())
         for g, idx in (('gear1', 0), ('gear2', 1)):
             rel = col(f'{g}_displacement_rad') - y0[idx]
             a = np.abs(rel)
@@ -272,8 +275,10 @@ def analyse_case(rows: list[dict], values: dict, settings: dict) -> dict:
 
 def grows(m, g='gear1') -> bool:
     """
-    'Increases with time': |displacement| rises at >= 60 % of the steps between points and
-    ends at least twice where it started.
+    Return True when gear ``g``'s |displacement| 'increases with time'.
+
+    That is: it rises at >= 60 % of the steps between points and ends at least twice where it
+    started.
     """
     return (m.get(f'{g}_growth_fraction', 0) >= 0.6
             and abs(m.get(f'{g}_final_rad', 0)) >= 2 * abs(m.get(f'{g}_first_rad', 0)))
@@ -327,12 +332,14 @@ ORDER_COLUMNS = {0.5: 'amp_mesh_order_0p5_m', 1.0: 'amp_mesh_order_1_m',
 
 
 def has_analysis(rows) -> bool:
-    """True when the rows carry the analysis columns (a CSV written with the analysis)."""
+    """Return True when the rows carry the analysis columns (a CSV written with the analysis)."""
     return bool(rows) and 'response_class' in rows[0]
 
 
 def class_kind(cls: str) -> str:
     """
+    Return the kind of a response class: steady, subharmonic, unsteady or undetermined.
+
     'steady' (period-1), 'subharmonic' (period-n, n > 1: steady, but repeating only every n
     forcing periods), 'unsteady' (quasi-periodic, chaotic) or 'undetermined'.
     """
@@ -351,8 +358,9 @@ def _in_band(f, lo, hi) -> bool:
 
 def class_census(rows, lo=None, hi=None) -> dict:
     """
-    The response classes of each sweep direction over [lo, hi] (all points when lo is None):
-    per direction the counts by class, the points, the non-periodic and the subharmonic points
+    Count the response classes of each sweep direction over [lo, hi] (all points if lo is None).
+
+    Per direction: the counts by class, the points, the non-periodic and the subharmonic points
     (their frequencies), the undetermined points, and whether the direction is unsteady
     (at least UNSTEADY_MIN_POINTS non-periodic points). Fault rows are left out.
     """
@@ -389,8 +397,10 @@ def order_line(rows, direction, order):
 
 def _prominent_peaks(v, factor):
     """
-    Indices of the interior local maxima of v (> 0) whose prominence (peak over the higher
-    of the lowest points on either side before a higher value) is at least ``factor``.
+    Return the interior local maxima of v (> 0) whose prominence is at least ``factor``.
+
+    As (index, prominence) pairs; the prominence is the peak over the higher of the lowest points
+    on either side before a higher value.
     """
     out = []
     for i in range(1, len(v) - 1):
@@ -452,9 +462,10 @@ def order_peaks(rows, fn, ratio, orders=(0.5, 1.0, 2.0, 3.0), factor=PEAK_PROMIN
 
 def order_ratio(rows_a, rows_b, order, lo=None, hi=None, floor=0.0) -> dict:
     """
-    The largest ratio a/b of one order line at common points (both directions), within
-    [lo, hi] and anywhere; points where both amplitudes are below ``floor`` are left out (the
-    ratio of two lines at the numerical floor means nothing).
+    Return the largest ratio a/b of one order line, within [lo, hi] and anywhere.
+
+    Over the common points of both directions; points where both amplitudes are below ``floor``
+    are left out (the ratio of two lines at the numerical floor means nothing).
     """
     best_in, best_all = (0.0, None), (0.0, None)
     col = ORDER_COLUMNS[order]

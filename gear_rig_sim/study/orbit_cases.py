@@ -1,6 +1,8 @@
 """
-The periodic-orbit side of the study: the continuation branches of a few cases, written beside
-the sweep CSVs and read back, and the measures the orbit verdicts take from a branch.
+The periodic-orbit side of the study: continuation branches and the measures taken from them.
+
+The continuation branches of a few cases are written beside the sweep CSVs and read back; the
+orbit verdicts take their measures from a branch.
 
 A branch is ``orbits.continue_branch`` over the sweep's frequency range, from the case's
 static equilibrium at the first frequency. It is written as ``<case>_orbits.csv`` (one row per
@@ -43,7 +45,7 @@ _INT_COLUMNS = ('branch', 'point', 'period_multiple', 'stable', 'newton_iteratio
 
 
 def orbit_settings(values: dict, settings: dict) -> ContinuationSettings:
-    """The continuation of one case over the study's sweep range."""
+    """Return the continuation settings of one case over the study's sweep range."""
     excited = values.get('excitation', 'none') != 'none'
     return ContinuationSettings(start=float(settings['f_start']), stop=float(settings['f_stop']),
                                 max_points=EXCITED_MAX_POINTS if excited else 3000)
@@ -57,8 +59,9 @@ def _meta(res: ContinuationResult) -> dict:
 def run_orbits(cases: list[Case], settings: dict, out: Path,
                log: Callable[[str], None]) -> dict:
     """
-    Trace the branch of every case of ORBIT_CASES among ``cases`` and write its CSV and JSON;
-    returns the status by case (``ok`` with the file names, or the error).
+    Trace the branch of every case of ORBIT_CASES among ``cases`` and write its CSV and JSON.
+
+    Return the status by case (``ok`` with the file names, or the error).
     """
     status: dict[str, dict] = {}
     todo = [c for c in cases if c.name in ORBIT_CASES]
@@ -82,7 +85,7 @@ def run_orbits(cases: list[Case], settings: dict, out: Path,
 
 
 def read_orbits(out: Path, st: dict) -> ContinuationResult:
-    """A branch back from its CSV and JSON (numbers as floats, counts and flags as ints)."""
+    """Read a branch back from its CSV and JSON (numbers as floats, counts and flags as ints)."""
     rows = []
     with open(out / st['csv'], newline='') as fh:
         for r in csv.DictReader(fh):
@@ -104,8 +107,9 @@ def _f(r: dict, col: str) -> float:
 
 def stable_runs(res: ContinuationResult, period_multiple: int = 1) -> list[dict]:
     """
-    Stretches of consecutive stable orbits (of period ``period_multiple`` T) along each
-    branch, as frequency intervals [lo, hi] with the branch and the ODTE range.
+    Return the stretches of consecutive stable orbits (of period ``period_multiple`` T).
+
+    Along each branch, as frequency intervals [lo, hi] with the branch and the ODTE range.
     """
     col = res.column
     out = []
@@ -137,16 +141,18 @@ def _union(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
 
 
 def covered_range(res: ContinuationResult) -> tuple[float, float] | None:
-    """The frequencies the period-1 branches reach (lowest, highest)."""
+    """Return the frequencies the period-1 branches reach (lowest, highest)."""
     fs = [_f(r, res.column) for r in res.rows if r['period_multiple'] == 1]
     return (min(fs), max(fs)) if fs else None
 
 
 def ending_points(res: ContinuationResult, lo: float, hi: float, rel: float = 2e-3) -> list:
     """
-    The special points (of ENDING_KINDS, on a period-1 branch) that end the stable stretches
-    at the edges of the gap [lo, hi]: for each edge the one nearest it within the gap (widened
-    by ``rel``); between the last stable orbit and the first unstable one lies the bifurcation.
+    Return the special points that end the stable stretches at the edges of the gap [lo, hi].
+
+    Special points of ENDING_KINDS, on a period-1 branch: for each edge the one nearest it within
+    the gap (widened by ``rel``); between the last stable orbit and the first unstable one lies
+    the bifurcation.
     """
     cand = [sp for sp in res.special_points if sp['kind'] in ENDING_KINDS
             and sp.get('period_multiple', 1) == 1
@@ -162,8 +168,9 @@ def ending_points(res: ContinuationResult, lo: float, hi: float, rel: float = 2e
 
 def stable_orbit_verdict(res: ContinuationResult, lo: float, hi: float) -> dict:
     """
-    Whether a stable period-1 orbit exists at every frequency of [lo, hi], over the part of
-    it the branch covers.
+    Judge whether a stable period-1 orbit exists at every frequency of [lo, hi].
+
+    Over the part of [lo, hi] the branch covers.
 
     Returns the covered part, the stable stretches that overlap the band, the largest number of
     stable orbits that coexist there, and the gaps (sub-intervals with no stable period-1 orbit),
@@ -209,15 +216,16 @@ def stable_orbit_verdict(res: ContinuationResult, lo: float, hi: float) -> dict:
 
 
 def folds(res: ContinuationResult) -> list[float]:
-    """The frequencies of the folds of the period-1 branches, in increasing order."""
+    """Return the frequencies of the folds of the period-1 branches, in increasing order."""
     return sorted(float(sp[res.column]) for sp in res.special_points
                   if sp['kind'] == 'fold' and sp.get('period_multiple', 1) == 1)
 
 
 def resonance_peak(res: ContinuationResult) -> dict | None:
     """
-    The largest ODTE along the period-1 branches: where, how large, stable or not, and the
-    nearest fold (the upper branch of a softening resonance peaks at its fold).
+    Return the largest ODTE along the period-1 branches: where, how large, stable or not.
+
+    With the nearest fold (the upper branch of a softening resonance peaks at its fold).
     """
     rows = [r for r in res.rows if r['period_multiple'] == 1]
     if not rows:

@@ -1,6 +1,8 @@
 """
-Regime maps: up/down sweeps over mesh frequency for a row of values of one model parameter,
-laid out as 2-D maps (mesh frequency x parameter value).
+Regime maps: 2-D maps (mesh frequency x parameter value) from up/down sweeps.
+
+The up/down sweeps run over mesh frequency, one for each of a row of values of one model
+parameter.
 
 One up/down sweep per parameter value is one task (``scale.run_tasks``); :func:`specs` makes
 them, :func:`map_rows` turns their rows into the tidy map (one row per value and grid
@@ -141,8 +143,9 @@ def _disengaged(r: dict | None) -> float:
 def map_rows(values: Sequence[float], grid: Sequence[float],
              results: Sequence[list[dict] | None]) -> list[dict]:
     """
-    The tidy map: one row per (value, grid frequency); NaN / '' where a sweep has no point
-    (it faulted before, or its task failed).
+    Return the tidy map: one row per (value, grid frequency).
+
+    NaN / '' where a sweep has no point (it faulted before, or its task failed).
     """
     out = []
     for j, (v, rows) in enumerate(zip(values, results)):
@@ -174,8 +177,10 @@ def map_rows(values: Sequence[float], grid: Sequence[float],
 
 def write_map_csv(rows: list[dict], path) -> None:
     """
-    The tidy map; floats as ``repr`` (the sweep CSV's rule), so the same map is the same
-    bytes whichever backend ran it.
+    Write the tidy map as CSV to ``path``.
+
+    Floats as ``repr`` (the sweep CSV's rule), so the same map is the same bytes whichever
+    backend ran it.
     """
     with open(path, 'w', newline='') as fh:
         w = csv.DictWriter(fh, fieldnames=MAP_COLUMNS)
@@ -187,7 +192,7 @@ def write_map_csv(rows: list[dict], path) -> None:
 
 
 def class_order(rows: list[dict]) -> list[str]:
-    """The response classes present, period-n by n first, then the others in a fixed order."""
+    """Return the response classes present: period-n by n first, the others in a fixed order."""
     seen = {r[k] for r in rows for k in ('response_class_up', 'response_class_down') if r[k]}
     periodic = sorted((c for c in seen if c.startswith('period-')),
                       key=lambda c: int(c.split('-')[1]) if c.split('-')[1].isdigit() else 99)
@@ -209,7 +214,9 @@ def _edges(x: np.ndarray, log: bool) -> np.ndarray:
 def plot_map(rows: list[dict], values: Sequence[float], grid: Sequence[float], parameter: str,
              path, title: str = '') -> None:
     """
-    One 3x3 figure: ODTE up / down / multi-valued band; contact regime up / down; clutch
+    Draw the map as one 3x3 figure and save it as PNG to ``path``.
+
+    The panels: ODTE up / down / multi-valued band; contact regime up / down; clutch
     disengagement up / down; response class up / down.
     """
     import matplotlib

@@ -1,6 +1,8 @@
 """
-The study's outputs besides the CSVs and figures: the verdict page (``paper_reproduction.md``),
-its observations, and ``results.json`` with every number a verdict uses.
+The study's outputs besides the CSVs and figures: the verdict page and ``results.json``.
+
+The verdict page (``paper_reproduction.md``) with its observations, and ``results.json`` with
+every number a verdict uses.
 
 Everything on the page is computed from the study's results; nothing is typed in by hand, so the
 page and ``results.json`` always agree with the CSVs beside them.
@@ -35,7 +37,7 @@ DOC_NAME = 'paper_reproduction.md'
 
 
 def is_paper_settings(settings: dict) -> bool:
-    """True when the sweep ran at the paper's grid and windows (else the page says REDUCED)."""
+    """Return True when the sweep ran at the paper's grid and windows (else the page says REDUCED)."""
     return all(settings[k] == v for k, v in PAPER.as_dict().items())
 
 
@@ -288,7 +290,11 @@ def _classes_cell(m: dict) -> str:
 
 
 def orbit_section(study: Study, info: dict) -> list[str]:
-    """The traced branches: what each covers, why it stopped, its special points."""
+    """
+    Return the lines of the page's section on the traced branches.
+
+    What each branch covers, why it stopped, its special points; empty when no branch was traced or tried.
+    """
     orbits = getattr(study, 'orbits', {})
     st = getattr(study, 'orbit_status', {})
     if not orbits and not st:

@@ -1,6 +1,8 @@
 """
-The study: which cases to run, running them (in parallel, one CSV each), and the
-:class:`Study` that reads the CSVs back, measures every case and evaluates the claims.
+The study: which cases to run, running them, and the Study that reads their results back.
+
+The cases run in parallel, one CSV each; the :class:`Study` reads the CSVs back, measures every
+case and evaluates the claims.
 
 The analysis always reads the CSVs back rather than the rows in memory, so every number the page
 quotes comes from the files written (and ``--report-only`` gives the same page).
@@ -30,8 +32,9 @@ from .orbit_cases import read_orbits
 
 def select_cases(only: list[str]) -> tuple[list[Case], list[str]]:
     """
-    The cases the figures named in ``only`` need (all cases when empty), in run order, and the
-    figure keys in the order given.
+    Return the cases the figures named in ``only`` need, and those figures' keys.
+
+    The cases in run order (all cases when ``only`` is empty), the figure keys in the order given.
     """
     cases = build_cases()
     if not only:
@@ -47,7 +50,7 @@ def select_cases(only: list[str]) -> tuple[list[Case], list[str]]:
 
 
 def _write_side(path: Path, rows: list[dict], side: list[dict], spec: SweepSpec) -> str:
-    """The case's analysis side file (spectra and Poincare sections); returns its name."""
+    """Write the case's analysis side file (spectra and Poincare sections); return its name."""
     model = spec.check()
     atomic_write(path, lambda p: write_side_file(p, rows, side, spec.analysis,
                                                  model.values['gear1_teeth'], model.dt))
@@ -58,10 +61,11 @@ def run_cases(cases: list[Case], settings: dict, out: Path, jobs: int | None,
               log: Callable[[str], None], cluster: Cluster | None = None,
               progress_stream=None) -> tuple[dict, dict]:
     """
-    Sweep every case up and down (on ``jobs`` processes, or as Dask tasks on ``cluster``),
-    with the response analysis (``AnalysisSettings()``) in the sweep loop, and write
-    ``out/<case>.csv`` (with the analysis columns) and its side file ``out/<case>_spectra.npz``
-    as each case arrives.
+    Sweep every case up and down, and write its CSV and side file as each case arrives.
+
+    On ``jobs`` processes, or as Dask tasks on ``cluster``, with the response analysis
+    (``AnalysisSettings()``) in the sweep loop; the files are ``out/<case>.csv`` (with the
+    analysis columns) and its side file ``out/<case>_spectra.npz``.
 
     A case the parameter check refuses (a clutch stiffness beyond the dt limit) is a result, not
     an error: it is recorded as refused with the reason; a case that raised where it ran is
@@ -127,13 +131,13 @@ class Study:
         self.orbit_status: dict[str, dict] = {}
 
     def values(self, name: str) -> dict:
-        """The full model values of a case: Table 1 with the case's overrides."""
+        """Return the full model values of a case: Table 1 with the case's overrides."""
         v = model_defaults()
         v.update(self.cases[name].values)
         return v
 
     def load(self, status: dict) -> None:
-        """Read back the CSV of every case that ran and measure it; the others keep their status."""
+        """Read back and measure the CSV of every case that ran; the others keep their status."""
         for name, case in self.cases.items():
             st = status.get(name, {'status': 'not run'})
             entry = {'status': st['status'], 'reason': st.get('reason', ''), 'rows': [],
@@ -153,8 +157,10 @@ class Study:
 
     def evaluate(self) -> list[dict]:
         """
-        Every claim under the default reading and, where a reading substitutes one of the
-        claim's cases and all its cases are available under it, under that reading too.
+        Evaluate every claim under the default reading, and under each reading that applies.
+
+        A reading applies to a claim where it substitutes one of the claim's cases and all the
+        claim's cases are available under it.
         """
         out = []
         for cl in CLAIMS:
