@@ -1,8 +1,10 @@
 """
-Continuation wall time: NC 1000-5000 Hz through both folds, stability at every point, beside
-the 324-point up/down run_sweep at default windows; and a driver-excited branch (period 50 mesh
-periods, multiple shooting over its 50 mesh periods). One core. Numba compile is excluded by a
-short warm-up continuation first (the kernel is cached on disk anyway).
+Continuation wall time on one core: NC through both folds, and a driver-excited branch.
+
+NC 1000-5000 Hz through both folds, stability at every point, beside the 324-point up/down
+run_sweep at default windows; and a driver-excited branch (period 50 mesh periods, multiple
+shooting over its 50 mesh periods). Numba compile is excluded by a short warm-up continuation
+first (the kernel is cached on disk anyway).
 """
 from __future__ import annotations
 

@@ -1,6 +1,7 @@
 """
-``paper_study``: the paper's parametric study (sections 3 and 4) regenerated from offline sweeps,
-with a claim-by-claim verdict.
+``paper_study``: the paper's parametric study (sections 3 and 4) regenerated from offline sweeps.
+
+The study ends in a claim-by-claim verdict.
 
     paper_study                                  # the paper's settings, every case, all cores
     paper_study --doc docs/paper_reproduction.md # ... and write the verdict page there too
@@ -64,6 +65,7 @@ class OneLineParser(argparse.ArgumentParser):
 def writable_dir(name: str, path: Path) -> None:
     """
     Raise ParameterError unless ``path`` is, or can be made, a directory we can write in.
+
     Nothing is left on disk: the nearest existing ancestor is tried with a temporary file.
     """
     probe = path
