@@ -3,14 +3,15 @@ Cost of the response analysis: the paper's full NC sweep with and without it, in
 
 1. The full sweep of section 3 (1000..5000 Hz at ratio 1.01, up then down: 324 points of 1e5
    settle + 1e4 average steps at dt 1e-5 s, NC without excitation) through ``run_sweep``, then
-   through ``run_sweep`` with ``SweepSpec.analysis`` set to the default AnalysisSettings. Target: with/without
-   <= 1.3.
+   through ``run_sweep`` with ``SweepSpec.analysis`` set to the default AnalysisSettings.
+   Target: with/without <= 1.3.
 2. The analysis alone, per point, split into the order spectrum and the Poincare window, on
    states saved from a short sweep, for several ``poincare_periods``; and with driver
    excitation (T = 50 mesh periods), where ``max_section_steps`` caps the window.
 
-Run: python bench/bench_analysis.py [--quick] [--repeat N] [--out DIR]   (--quick: 1000..5000 Hz at ratio
-1.05, 66 points; --out writes the side file and the three figures of the full run there)
+Run: python bench/bench_analysis.py [--quick] [--repeat N] [--out DIR]
+(--quick: 1000..5000 Hz at ratio 1.05, 66 points; --out writes the side file and the three
+figures of the full run there)
 """
 from __future__ import annotations
 
@@ -137,7 +138,8 @@ def main(argv=None) -> int:
     model_e, pts_e = saved_points(dict(excitation='driver'), exc_f)
     print(f'\nwith driver excitation (order 1: T = 50 mesh periods), default cap '
           f'max_section_steps = {settings.max_section_steps}:')
-    print('| fm | steps a period | periods run | Poincare ms | analyse_point ms | x one point | class |')
+    print('| fm | steps a period | periods run | Poincare ms | analyse_point ms | x one point '
+          '| class |')
     print('|---|---|---|---|---|---|---|')
     for f, p in zip(exc_f, pts_e):
         out = analyse_point(model_e, *p, settings)

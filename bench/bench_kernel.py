@@ -94,8 +94,9 @@ def time_c(repeat: int):
     defines.append(f'-DMAX_HARMONICS={K.MAX_HARMONICS}')
     with tempfile.TemporaryDirectory() as tmp:
         exe = Path(tmp) / 'c_reference'
-        build = subprocess.run([cc, *CFLAGS.split(), '-std=c99', '-D_POSIX_C_SOURCE=199309L', *defines,
-                                '-o', str(exe), str(REPO / 'bench' / 'c_reference.c'), '-lm'],
+        build = subprocess.run([cc, *CFLAGS.split(), '-std=c99', '-D_POSIX_C_SOURCE=199309L',
+                                *defines, '-o', str(exe), str(REPO / 'bench' / 'c_reference.c'),
+                                '-lm'],
                                capture_output=True, text=True)
         if build.returncode:
             return None, f'{cc} failed: {build.stderr.strip()[:200]}'
@@ -103,7 +104,8 @@ def time_c(repeat: int):
         text = ' '.join(map(repr, [STEPS, *g.p.tolist(), *y0.tolist(), 0.0, FM]))
         best, y = float('inf'), None
         for _ in range(repeat):
-            out = subprocess.run([str(exe)], input=text, capture_output=True, text=True, check=True)
+            out = subprocess.run([str(exe)], input=text, capture_output=True, text=True,
+                                 check=True)
             vals = out.stdout.split()
             y = np.array([float(v) for v in vals[:6]])
             best = min(best, float(vals[-1]))
@@ -119,7 +121,8 @@ def rel_dte_diff(a: np.ndarray, b: np.ndarray) -> float:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--repeat', type=int, default=10,
-                    help='timed runs of the kernel and of C; the best is shown (solve_ivp runs once)')
+                    help='timed runs of the kernel and of C; the best is shown '
+                    '(solve_ivp runs once)')
     ap.add_argument('--ivp-span', type=float, default=0.05, help='solve_ivp span, s')
     args = ap.parse_args(argv)
 

@@ -78,7 +78,11 @@ def bench_write_path(n: int, compression: str = 'zstd') -> dict:
 
 
 def bench_callback_path(n: int) -> dict:
-    """Return the recorder's per-message work after rclpy hands over the bytes (no DDS, no executor)."""
+    """
+    Time the recorder's per-message work after rclpy hands over the bytes.
+
+    No DDS, no executor.
+    """
     import rclpy
     from rclpy.context import Context
     from rclpy.parameter import Parameter

@@ -14,7 +14,8 @@ Scale-out: the Dask backend against the local process pool, on this machine's co
    (the same frequency range, a third of the points), scaled to 324 points, and extrapolated to
    64 workers.
 
-Run: python bench/bench_scale_out.py [--repeats N] [--skip-map]   (or: make bench BENCH_ARGS=scale_out)
+Run: python bench/bench_scale_out.py [--repeats N] [--skip-map]
+(or: make bench BENCH_ARGS=scale_out)
 """
 from __future__ import annotations
 

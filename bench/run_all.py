@@ -1,9 +1,9 @@
 """
 Run the benchmark scripts, bench/bench_*.py, one after another (``make bench`` runs this).
 
-    python bench/run_all.py              # every bench/bench_*.py, in name order
-    python bench/run_all.py kernel       # only bench_kernel.py (also: bench_kernel, bench_kernel.py)
-    python bench/run_all.py --list       # what would run
+    python bench/run_all.py           # every bench/bench_*.py, in name order
+    python bench/run_all.py kernel    # only bench_kernel.py (also: bench_kernel, bench_kernel.py)
+    python bench/run_all.py --list    # what would run
 
 Each script runs in its own process with this interpreter and environment, its output shown as
 it comes; a table of exit codes and wall times follows. The exit code is 1 if any script failed.
@@ -43,7 +43,8 @@ def select(scripts: list[Path], names: list[str]) -> list[Path]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description='Run bench/bench_*.py in turn.')
-    ap.add_argument('names', nargs='*', help='run only these (kernel, bench_kernel or bench_kernel.py)')
+    ap.add_argument('names', nargs='*',
+                    help='run only these (kernel, bench_kernel or bench_kernel.py)')
     ap.add_argument('--list', action='store_true', help='list the benchmarks and exit')
     args = ap.parse_args(argv)
     scripts = select(discover(), args.names)
