@@ -1,13 +1,14 @@
 """
-Finishing an MCAP file in place after a storage fault: index what is on disk, append the summary and the footer.
+Finishing an MCAP file in place after a storage fault.
 
-After a write fails (full disk, file-size limit, I/O error) the writer truncates its file back to
-the end of the last record that was written whole (:class:`~.writer.BagWriter` tracks it).
-:func:`finish_in_place` then reads the file's top-level records (chunks are not decompressed),
-builds the chunk indexes and statistics, and appends DataEnd, the summary section and the
-footer, so the file is a complete, indexed MCAP again without rewriting it. That needs only a
-few kB, which the truncated partial write usually gives back; if even that cannot be written the
-file is cut back to the same boundary, and ``recover`` can finish it later.
+Index what is on disk, append the summary and the footer. After a write fails (full disk, file-size
+limit, I/O error) the writer truncates its file back to the end of the last record that was written
+whole (:class:`~.writer.BagWriter` tracks it). :func:`finish_in_place` then reads the file's
+top-level records (chunks are not decompressed), builds the chunk indexes and statistics, and
+appends DataEnd, the summary section and the footer, so the file is a complete, indexed MCAP again
+without rewriting it. That needs only a few kB, which the truncated partial write usually gives
+back; if even that cannot be written the file is cut back to the same boundary, and ``recover`` can
+finish it later.
 """
 from __future__ import annotations
 

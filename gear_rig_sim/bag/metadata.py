@@ -1,5 +1,7 @@
 """
-rosbag2's metadata.yaml (version 9, what rosbag2 on Jazzy writes), from per-topic and per-file accounts.
+rosbag2's metadata.yaml (version 9), from per-topic and per-file accounts.
+
+Version 9 is what rosbag2 on Jazzy writes.
 
 Chunk compression (zstd, lz4 or none) happens inside the MCAP chunks, as rosbag2's MCAP plugin
 does with its storage presets; ``compression_mode`` therefore stays empty (that field means
@@ -78,7 +80,7 @@ def build_metadata(topics, files, custom_data=None) -> dict:
 
 
 def serialized_bag_info(metadata: dict) -> str:
-    """Return the ``rosbag2_bagfile_information`` part as YAML: the MCAP ``rosbag2`` metadata record."""
+    """Return the ``rosbag2_bagfile_information`` part as YAML (the MCAP ``rosbag2`` record)."""
     return yaml.safe_dump(metadata['rosbag2_bagfile_information'], sort_keys=False)
 
 

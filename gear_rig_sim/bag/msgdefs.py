@@ -23,7 +23,11 @@ TIME_TYPE = 'builtin_interfaces/msg/Time'
 
 
 def split_type_name(type_name: str) -> tuple[str, str]:
-    """'sensor_msgs/msg/JointState' or 'sensor_msgs/JointState' -> ('sensor_msgs', 'JointState')."""
+    """
+    Split a message type name into (package, type).
+
+    'sensor_msgs/msg/JointState' or 'sensor_msgs/JointState' -> ('sensor_msgs', 'JointState').
+    """
     parts = type_name.strip().split('/')
     if len(parts) == 3 and parts[1] == 'msg':
         return parts[0], parts[2]
@@ -33,7 +37,11 @@ def split_type_name(type_name: str) -> tuple[str, str]:
 
 
 def ros_type_name(schema_name: str) -> str:
-    """Return Schema names are 'pkg/msg/Type' (rosbag2) or 'pkg/Type'; metadata wants pkg/msg/Type."""
+    """
+    Return a schema name as the metadata wants it: pkg/msg/Type.
+
+    Schema names are 'pkg/msg/Type' (rosbag2) or 'pkg/Type'; any other name comes back as it is.
+    """
     if not schema_name:
         return ''
     try:
@@ -45,7 +53,7 @@ def ros_type_name(schema_name: str) -> str:
 
 @lru_cache(maxsize=1)
 def typestore():
-    """Rosbags' type store of ROS 2 Jazzy (every standard message type of the distro)."""
+    """Return rosbags' type store of ROS 2 Jazzy (every standard message type of the distro)."""
     from rosbags.typesys import Stores, get_typestore
     return get_typestore(Stores.ROS2_JAZZY)
 
@@ -67,7 +75,7 @@ def message_definition(type_name: str) -> str:
 
 @lru_cache(maxsize=None)
 def type_hash(type_name: str) -> str:
-    """Return the type's RIHS01 hash (``RIHS01_<sha256>``), what rmw reports as ``topic_type_hash``."""
+    """Return the type's RIHS01 hash (``RIHS01_<sha256>``): what rmw reports as topic_type_hash."""
     return typestore().hash_rihs01(_known(type_name))
 
 

@@ -29,7 +29,11 @@ def qos_dict(history='keep_last', depth=10, reliability='reliable', durability='
 
 
 def dump_qos_profiles(profiles: list[dict]) -> str:
-    """Return the channel-metadata string: the YAML list rosbag2 stores in ``offered_qos_profiles``."""
+    """
+    Return the channel-metadata string of QoS profiles ('' for none).
+
+    The YAML list rosbag2 stores in ``offered_qos_profiles``.
+    """
     if not profiles:
         return ''
     return yaml.safe_dump(list(profiles), sort_keys=False, default_flow_style=False)

@@ -202,7 +202,11 @@ class _FileSummary(FileInfo):
 
 
 def _intact_summary(path: Path):
-    """Return the message counts and channels of a finished file from its summary section (no message scan)."""
+    """
+    Return the message counts and channels of a finished file, from its summary section.
+
+    No message is scanned. None when the file has no readable summary with statistics.
+    """
     try:
         with open(path, 'rb') as f:
             summary = make_reader(f).get_summary()
