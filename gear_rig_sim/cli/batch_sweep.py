@@ -90,7 +90,8 @@ def add_model_arguments(ap) -> None:
     # everything is read as text and checked by the parameter table, so that every bad value
     # is reported the same way: "batch_sweep: error: <param>: <reason>"
     m = ap.add_argument_group('model (shorthands for --set)')
-    m.add_argument('--clutch-config', metavar='{NC,CI,CO,CB}', help='one-way clutches (default NC)')
+    m.add_argument('--clutch-config', metavar='{NC,CI,CO,CB}',
+                   help='one-way clutches (default NC)')
     m.add_argument('--excitation', metavar='{none,driver,load,both}',
                    help='where the periodic excitation enters (default none)')
     m.add_argument('--amplitude', metavar='M', help='excitation amplitude, m (default 3e-6)')
@@ -103,9 +104,12 @@ def add_sweep_arguments(ap) -> None:
     """Add the sweep grid and window options."""
     d = SweepSpec()
     s = ap.add_argument_group('sweep')
-    s.add_argument('--f-start', metavar='HZ', help=f'first mesh frequency, Hz (default {d.f_start:g})')
-    s.add_argument('--f-stop', metavar='HZ', help=f'last mesh frequency, Hz (default {d.f_stop:g})')
-    s.add_argument('--ratio', metavar='R', help=f'ratio between neighbouring points (default {d.ratio:g})')
+    s.add_argument('--f-start', metavar='HZ',
+                   help=f'first mesh frequency, Hz (default {d.f_start:g})')
+    s.add_argument('--f-stop', metavar='HZ',
+                   help=f'last mesh frequency, Hz (default {d.f_stop:g})')
+    s.add_argument('--ratio', metavar='R',
+                   help=f'ratio between neighbouring points (default {d.ratio:g})')
     s.add_argument('--direction', metavar='{' + ','.join(DIRECTIONS) + '}',
                    help=f'sweep direction (default {d.direction})')
     s.add_argument('--settle-steps', metavar='N',
@@ -368,8 +372,9 @@ def _report(job: _Job, rows: list[dict], summary: dict, err) -> None:
               f'multi-valued bands: {band})\n')
     for r in rows:
         if r.get('status', 'ok') != 'ok':
-            err.write(f'{who}sweep stopped by a numerical fault at {r["mesh_frequency_hz"]:.1f} Hz '
-                      f'({r["direction"]}): {r["status"].removeprefix("fault: ")}\n')
+            err.write(f'{who}sweep stopped by a numerical fault at '
+                      f'{r["mesh_frequency_hz"]:.1f} Hz ({r["direction"]}): '
+                      f'{r["status"].removeprefix("fault: ")}\n')
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -49,14 +49,16 @@ def _yaml_value(v) -> str:
 
 def render_yaml() -> str:
     lines = ['# sim_node parameters: the defaults, which reproduce Table 1 of the paper.',
-             '# Generated from gear_rig_sim/model/params.py by `python -m gear_rig_sim.cli.param_docs',
+             '# Generated from gear_rig_sim/model/params.py by '
+             '`python -m gear_rig_sim.cli.param_docs',
              '# --write`; use it as a template for --ros-args --params-file.',
              'sim_node:', '  ros__parameters:']
     group = None
     for p in PARAMETERS:
         if p.group != group:
             group = p.group
-            lines.append('    # --- ' + ('model' if group == 'model' else 'node operation') + ' ---')
+            lines.append('    # --- ' + ('model' if group == 'model' else 'node operation')
+                         + ' ---')
         unit = '' if p.unit in ('-', '') else f' [{p.unit}]'
         lines.append(f'    {p.name}: {_yaml_value(p.default)}  #{unit} {p.description}'
                      .rstrip())
@@ -68,7 +70,11 @@ def _md_default(v) -> str:
 
 
 def render_table(table=PARAMETERS) -> str:
-    """Return a markdown table of ``table`` (any sequence of Param): name, default, unit, range, text."""
+    """
+    Return a markdown table of ``table`` (any sequence of Param).
+
+    Its columns: name, default, unit, range and description.
+    """
     rows = ['| parameter | default | unit | range | description |', '|---|---|---|---|---|']
     for p in table:
         if p.choices:
@@ -84,8 +90,9 @@ def render_table(table=PARAMETERS) -> str:
 
 def render_parameters_md() -> str:
     return ('# sim_node parameters\n\n'
-            'Generated from `gear_rig_sim/model/params.py` (`python -m gear_rig_sim.cli.param_docs '
-            '--write`). Every one is a declared ROS parameter of `sim_node`, settable live with '
+            'Generated from `gear_rig_sim/model/params.py` '
+            '(`python -m gear_rig_sim.cli.param_docs --write`). Every one is a declared ROS '
+            'parameter of `sim_node`, settable live with '
             '`ros2 param set /sim_node <name> <value>` and loadable with `--ros-args '
             '--params-file config/sim_node.yaml`. The model parameters (all but the last group) '
             'are also `batch_sweep --set NAME=VALUE` options, except `mesh_frequency` and '
