@@ -1,4 +1,8 @@
-"""The physics core of the rig: no ROS in here, so it can be tested, benchmarked and batch-swept alone."""
+"""
+The physics core of the rig, without ROS.
+
+No ROS in here, so it can be tested, benchmarked and batch-swept alone.
+"""
 from .gear_pair import GearPair
 from .params import PARAMETERS, ParameterError
 

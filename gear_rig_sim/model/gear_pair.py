@@ -89,10 +89,15 @@ class GearPair:
 
     def static_dte(self) -> float:
         v = self.values
-        return self.half_backlash + v['input_torque'] / (v['gear1_base_radius'] * v['mesh_stiffness'])
+        return (self.half_backlash
+                + v['input_torque'] / (v['gear1_base_radius'] * v['mesh_stiffness']))
 
     def static_equilibrium(self, phase: float = 0.0) -> np.ndarray:
-        """State of static equilibrium at k0: teeth in contact under Ti, clutches wound to Ti/Kc."""
+        """
+        Return the state of static equilibrium at k0.
+
+        Teeth in contact under Ti, clutches wound to Ti/Kc.
+        """
         v = self.values
         r1, r2 = v['gear1_base_radius'], v['gear2_base_radius']
         ti = v['input_torque']
@@ -111,7 +116,11 @@ class GearPair:
         return np.array([phase, f, f, 0.0])
 
     def natural_frequencies(self, stiffness: float | None = None) -> np.ndarray:
-        """Undamped natural frequencies (Hz) of the linearised system, teeth and clutches engaged."""
+        """
+        Return the undamped natural frequencies (Hz) of the linearised system.
+
+        Teeth and clutches engaged.
+        """
         m, k, _ = linear_system(self.values, stiffness)
         w2 = np.linalg.eigvals(np.linalg.solve(m, k)).real
         return np.sort(np.sqrt(np.clip(w2, 0.0, None))) / (2 * np.pi)
@@ -229,9 +238,10 @@ def _tableau(method: str):
 @lru_cache(maxsize=None)
 def stability_polynomial(method: str) -> np.ndarray:
     """
-    Coefficients (highest power first) of R(z) = 1 + z b^T (I - z A)^-1 1 = sum_j b^T A^(j-1) 1 z^j.
+    Return the coefficients of the stability polynomial R(z) of a scheme, highest power first.
 
-    A is strictly lower triangular for an explicit scheme, so the series ends at z^s.
+    R(z) = 1 + z b^T (I - z A)^-1 1 = sum_j b^T A^(j-1) 1 z^j. A is strictly lower triangular for
+    an explicit scheme, so the series ends at z^s.
     """
     a, b = _tableau(method)
     coeffs = [1.0]
@@ -248,7 +258,11 @@ def amplification(method: str, z) -> np.ndarray:
 
 
 def stable_dt_limit(v: Mapping[str, Any]) -> tuple[float, float]:
-    """Largest stable dt (s) for the linearised system at peak stiffness, and the stiffest mode (Hz)."""
+    """
+    Return the largest stable dt (s) and the stiffest mode (Hz) of the linearised system.
+
+    Both at peak stiffness.
+    """
     m, k, c = linear_system(v, peak_stiffness(v))
     n = len(m)
     minv = np.linalg.inv(m)
@@ -287,7 +301,11 @@ MIN_STEPS_PER_MESH_PERIOD = 10
 
 
 def coarse_step_warning(mesh_frequency: float, dt: float) -> str | None:
-    """Return a warning when ``dt`` is too long for the mesh period at ``mesh_frequency``, else None."""
+    """
+    Return a warning if ``dt`` is too long for the mesh period at ``mesh_frequency``.
+
+    None when it is not, or when ``mesh_frequency`` is not positive.
+    """
     if mesh_frequency <= 0:
         return None
     steps = 1.0 / (mesh_frequency * dt)

@@ -92,11 +92,14 @@ class Param:
                 raise ParameterError(self.name, f'{v} is not a finite number')
             if self.minimum is not None:
                 if self.min_exclusive and not v > self.minimum:
-                    raise ParameterError(self.name, f'{v} must be > {self.minimum:g} {self.unit}'.rstrip())
+                    raise ParameterError(
+                        self.name, f'{v} must be > {self.minimum:g} {self.unit}'.rstrip())
                 if not self.min_exclusive and v < self.minimum:
-                    raise ParameterError(self.name, f'{v} must be >= {self.minimum:g} {self.unit}'.rstrip())
+                    raise ParameterError(
+                        self.name, f'{v} must be >= {self.minimum:g} {self.unit}'.rstrip())
             if self.maximum is not None and v > self.maximum:
-                raise ParameterError(self.name, f'{v} must be <= {self.maximum:g} {self.unit}'.rstrip())
+                raise ParameterError(
+                    self.name, f'{v} must be <= {self.maximum:g} {self.unit}'.rstrip())
         return v
 
 
@@ -111,7 +114,8 @@ PARAMETERS: tuple[Param, ...] = (
     Param('gear2_base_radius', _R, 'm', 'Base circle radius r2 of gear 2', 0.0, 10.0, True),
     Param('gear1_inertia', _I, 'kg m^2', 'Mass moment of inertia I1 of gear 1', 0.0, 1e6, True),
     Param('gear2_inertia', _I, 'kg m^2', 'Mass moment of inertia I2 of gear 2', 0.0, 1e6, True),
-    Param('driver_inertia', _I, 'kg m^2', 'Inertia Ii of the driver and input shaft', 0.0, 1e6, True),
+    Param('driver_inertia', _I, 'kg m^2', 'Inertia Ii of the driver and input shaft', 0.0, 1e6,
+          True),
     Param('load_inertia', _I, 'kg m^2', 'Inertia Io of the load and output shaft', 0.0, 1e6, True),
     # --- mesh ---
     Param('backlash', 400e-6, 'm', 'Total backlash 2b along the line of action', 0.0, 0.01),
@@ -122,24 +126,24 @@ PARAMETERS: tuple[Param, ...] = (
           '(contact_ratio - 1) of each mesh period', 1.0, 2.0),
     Param('mesh_stiffness_harmonics', 5, '-', 'Number R of Fourier terms of k(t) kept '
           '(0 = constant stiffness k0)', 0, 20),
-    Param('mesh_damping_ratio', 0.07, '-', 'Mesh damping ratio zeta; c = 2*zeta*sqrt(k0/(r1^2/I1 + '
-          'r2^2/I2))', 0.0, 10.0),
+    Param('mesh_damping_ratio', 0.07, '-', 'Mesh damping ratio zeta; '
+          'c = 2*zeta*sqrt(k0/(r1^2/I1 + r2^2/I2))', 0.0, 10.0),
     Param('mesh_damping_in_backlash', True, '-', 'Mesh damping acts while the teeth are apart '
           '(as eq. 1 is written); false turns it off inside the gap'),
     # --- one-way clutches ---
-    Param('clutch_config', 'NC', '-', 'One-way clutches: NC none, CI at the driver, CO at the load, '
-          'CB both', choices=CLUTCH_CONFIGS, reinit=True),
+    Param('clutch_config', 'NC', '-', 'One-way clutches: NC none, CI at the driver, CO at the '
+          'load, CB both', choices=CLUTCH_CONFIGS, reinit=True),
     Param('clutch_stiffness', 15e3, 'N m/rad', 'Engaged clutch stiffness Kc', 0.0, 1e9, True),
-    Param('clutch_damping_ratio', 0.07, '-', 'Clutch damping ratio zeta_c; Cc = 2*zeta_c*sqrt(Kc*Ii)',
-          0.0, 10.0),
-    Param('clutch_torque_clamp', False, '-', 'Forbid negative engaged clutch torque from the damping '
-          'term'),
+    Param('clutch_damping_ratio', 0.07, '-', 'Clutch damping ratio zeta_c; '
+          'Cc = 2*zeta_c*sqrt(Kc*Ii)', 0.0, 10.0),
+    Param('clutch_torque_clamp', False, '-', 'Forbid negative engaged clutch torque from the '
+          'damping term'),
     # --- loads ---
     Param('input_torque', 150.0, 'N m', 'Static input torque Ti; the load torque is '
           'To = (r2/r1)*Ti', 0.0, 1e6),
     # --- excitation ---
-    Param('excitation', 'none', '-', 'Where the periodic excitation enters: none, driver, load, both',
-          choices=EXCITATIONS),
+    Param('excitation', 'none', '-', 'Where the periodic excitation enters: none, driver, load, '
+          'both', choices=EXCITATIONS),
     Param('excitation_amplitude', 3e-6, 'm', 'Excitation amplitude as a tangential displacement; '
           'Theta = amplitude / base radius', 0.0, 0.01),
     Param('excitation_order', 1, '-', 'Order p of the excitation; it runs at p*omega', 1, 100),
@@ -152,7 +156,8 @@ PARAMETERS: tuple[Param, ...] = (
     Param('dt', 1e-5, 's', 'Integration step', 0.0, 1e-2, True),
     Param('integrator', 'dp5', '-', 'Fixed-step scheme: dp5 (Dormand-Prince 5th order) or rk4',
           choices=INTEGRATORS),
-    Param('fault_dte_limit', 0.01, 'm', 'A |DTE| beyond this is a numerical fault', 0.0, 1.0, True),
+    Param('fault_dte_limit', 0.01, 'm', 'A |DTE| beyond this is a numerical fault', 0.0, 1.0,
+          True),
     Param('fault_velocity_limit', 1e4, 'rad/s', 'A vibration velocity beyond this is a numerical '
           'fault', 0.0, 1e9, True),
     # --- sim_node ---
@@ -160,13 +165,14 @@ PARAMETERS: tuple[Param, ...] = (
           'and sim control act on tick boundaries', 1, 1_000_000, group='node'),
     Param('real_time_factor', 1.0, '-', 'Pacing of ticks against the wall clock (1 = real time, '
           '0 = as fast as possible)', 0.0, 1000.0, group='node'),
-    Param('fast_mode_publish_decimation', 10, '-', 'With real_time_factor 0, joint, mesh and clutch '
-          'states and /clock are published every N ticks (DTE batches always every tick)', 1, 100000,
-          group='node'),
+    Param('fast_mode_publish_decimation', 10, '-', 'With real_time_factor 0, joint, mesh and '
+          'clutch states and /clock are published every N ticks (DTE batches always every tick)',
+          1, 100000, group='node'),
     Param('diagnostics_period', 1.0, 's', 'Wall-clock period of /diagnostics (0 = none)', 0.0,
           3600.0, group='node'),
     Param('paused', False, '-', 'Start (or hold) the simulation paused', group='node'),
-    Param('step_ticks', 1, '-', 'Ticks that one call of ~/step advances', 1, 1_000_000, group='node'),
+    Param('step_ticks', 1, '-', 'Ticks that one call of ~/step advances', 1, 1_000_000,
+          group='node'),
 )
 
 BY_NAME: dict[str, Param] = {p.name: p for p in PARAMETERS}

@@ -73,7 +73,11 @@ class Rig:
             self.clock[K.C_FM] = f
 
     def reinitialise(self, mesh_frequency: float | None = None) -> None:
-        """Go back to static equilibrium at mesh phase 0; the step count runs on (logs stay in order)."""
+        """
+        Go back to static equilibrium at mesh phase 0.
+
+        The step count runs on (logs stay in order).
+        """
         f = self.model.values['mesh_frequency'] if mesh_frequency is None else mesh_frequency
         self.y[:] = self.model.static_equilibrium(0.0)
         self.clock[:] = [0.0, f, f, self.clock[K.C_STEP]]
