@@ -40,6 +40,6 @@ def generate_launch_description():
         Node(package='gear_rig_sim', executable='recorder_node', name='recorder_node',
              output='screen', parameters=[{'output': LaunchConfiguration('bag')}]),
         sweep,
-        RegisterEventHandler(OnProcessExit(target_action=sweep,
-                                           on_exit=[EmitEvent(event=Shutdown(reason='sweep done'))])),
+        RegisterEventHandler(OnProcessExit(
+            target_action=sweep, on_exit=[EmitEvent(event=Shutdown(reason='sweep done'))])),
     ])

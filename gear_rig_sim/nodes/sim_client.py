@@ -171,7 +171,7 @@ class SimClient:
             self.inbox.append(exc)
 
     def pop_batch(self, label: str):
-        """Return the next (header, samples) from the inbox; an unreadable batch fails the point."""
+        """Return the next (header, samples) of the inbox; an unreadable batch fails the point."""
         item = self.inbox.popleft()
         if isinstance(item, Exception):
             raise SweepError(f'{label}unreadable dte_batch: {item}')

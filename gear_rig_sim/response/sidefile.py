@@ -28,7 +28,8 @@ FORMAT_VERSION = 1
 
 def _pad(arrays, dtype) -> tuple[np.ndarray, np.ndarray]:
     n = np.array([len(a) for a in arrays], dtype=np.int64)
-    out = np.full((len(arrays), int(n.max()) if len(n) and n.max() > 0 else 0), np.nan, dtype=dtype)
+    out = np.full((len(arrays), int(n.max()) if len(n) and n.max() > 0 else 0), np.nan,
+                  dtype=dtype)
     for i, a in enumerate(arrays):
         out[i, :len(a)] = a
     return out, n

@@ -65,7 +65,11 @@ def parse_cluster(text: str | None, timeout: str | None = None) -> Cluster | Non
 
 
 def cluster_from_args(args, jobs=None) -> Cluster | None:
-    """Return the Cluster the options name (None: the local pool); ``--jobs`` is for the pool only."""
+    """
+    Return the Cluster the options name (None: the local pool).
+
+    ``--jobs`` is for the pool only.
+    """
     cluster = parse_cluster(getattr(args, 'cluster', None), getattr(args, 'cluster_timeout', None))
     if cluster is not None and jobs is not None:
         raise ParameterError('jobs', 'sets the local pool\'s processes; with --cluster the '

@@ -95,5 +95,9 @@ def read_csv(path) -> list[dict]:
 
 
 def summary_text(summary: dict) -> str:
-    """Return a sweep summary as the JSON text written beside the CSV and published by sweep_node."""
+    """
+    Return a sweep summary as JSON text.
+
+    The text written beside the CSV and published by sweep_node.
+    """
     return json.dumps(summary, indent=2, default=float) + '\n'

@@ -51,10 +51,15 @@ class SweepRun:
         cfg = self.cfg
         if cfg.mode == 'stepped':
             return [list(t) for t in tick_plan(cfg.settle_steps, cfg.average_steps)]
-        return [[self.tick_steps, (cfg.settle_steps + cfg.average_steps) // (self.tick_steps or 1)]]
+        return [[self.tick_steps,
+                 (cfg.settle_steps + cfg.average_steps) // (self.tick_steps or 1)]]
 
     def summary(self, outcome: str, error: str | None) -> dict:
-        """Return the JSON summary: the sweep's jumps, bands and peaks, how it ended, its inputs."""
+        """
+        Return the JSON summary of the sweep.
+
+        The sweep's jumps, bands and peaks, how it ended, its inputs.
+        """
         cfg, plan = self.cfg, self.plan
         out = summarize(list(self.rows))
         now = time.monotonic()

@@ -131,7 +131,11 @@ class SweepConfig:
         return Path(self.output_dir) / f'{self.output_name}_spectra.npz'
 
     def plan(self, teeth: int) -> list[tuple[str, float]]:
-        """Return the points in mesh frequency; rpm speeds are converted with the sim's gear1_teeth."""
+        """
+        Return the points in mesh frequency.
+
+        Speeds in rpm are converted with the sim's gear1_teeth.
+        """
         scale = teeth / 60.0 if self.speed_unit == 'rpm' else 1.0
         return sweep_plan(self.f_start * scale, self.f_stop * scale, self.ratio, self.direction)
 

@@ -54,7 +54,11 @@ class BatchStream:
         self.steps = 0               # samples received
 
     def is_stale(self, header) -> bool:
-        """Tell whether a batch was published before the sweep's reset (queued from a playing sim)."""
+        """
+        Tell whether a batch was published before the sweep's reset.
+
+        Such a batch was queued from a playing sim.
+        """
         return int(header[ifc.H_SEQUENCE]) < self.next_seq
 
     def check(self, h, s, expected: Expected, label: str) -> None:
@@ -80,7 +84,11 @@ class BatchStream:
                               f'{h[ifc.H_MESH_FREQUENCY_END]!r} Hz, commanded {f!r} Hz')
 
     def check_stream(self, h, s, label: str) -> None:
-        """Check that the batch is the next of the sweep's epoch: none lost, none re-initialised."""
+        """
+        Check that the batch is the next of the sweep's epoch.
+
+        None lost, none re-initialised.
+        """
         seq = int(h[ifc.H_SEQUENCE])
         if seq != self.next_seq:
             raise StreamError(f'{label}lost dte_batch: expected sequence {self.next_seq}, '
@@ -115,7 +123,11 @@ _HEADER_SUMS = ((K.A_IN_DISENGAGED, ifc.H_CLUTCH_IN_DISENGAGED),
 
 
 def window_samples(batches) -> np.ndarray:
-    """Return the average window's DTE samples of a point's batches ``[(header, samples), ...]``."""
+    """
+    Return the average window's DTE samples from a point's batches.
+
+    ``batches`` is ``[(header, samples), ...]``.
+    """
     return batches[-1][1] if len(batches) == 1 else np.concatenate([b[1] for b in batches])
 
 

@@ -22,7 +22,11 @@ def branch(rows, direction, key='odte_m'):
 
 
 def find_jumps(freqs, values, ratio=JUMP_RATIO):
-    """Jumps between neighbouring points, in sweep order: dicts with from/to frequency and ratio."""
+    """
+    Return the jumps between neighbouring points, in sweep order.
+
+    As dicts with from/to frequency and ratio.
+    """
     jumps = []
     for i in range(1, len(values)):
         a, b = values[i - 1], values[i]
@@ -76,7 +80,7 @@ def multivalued_band(rows, tolerance=BAND_TOLERANCE, key='odte_m'):
 
 
 def summarize(rows, jump_ratio=JUMP_RATIO, band_tolerance=BAND_TOLERANCE) -> dict:
-    """Return the sweep summary: jumps per direction, the multi-valued band and each branch's peak."""
+    """Return the sweep summary: jumps per direction, multi-valued band, each branch's peak."""
     out = {'jump_ratio_threshold': jump_ratio, 'band_tolerance': band_tolerance,
            'points': len(rows), 'jumps': {}, 'peaks': {}}
     for d in ('up', 'down'):
