@@ -112,8 +112,8 @@ def c_alias(cid):
 
 
 CLAIMS = [
-    Claim('C1', 'Fig 3', 'NC without excitation: a distinct softening nonlinearity; the peak bends '
-          'to the left.', ('NC_none',), c_softening, 'NC softening, peak bent left'),
+    Claim('C1', 'Fig 3', 'NC without excitation: a distinct softening nonlinearity; the peak '
+          'bends to the left.', ('NC_none',), c_softening, 'NC softening, peak bent left'),
     Claim('C2', 'Fig 3', 'NC without excitation shows jump phenomena.', ('NC_none',), c_jumps,
           'NC jump phenomena'),
     Claim('C3', 'Fig 3', 'NC without excitation shows multiple resonances.', ('NC_none',),
@@ -141,8 +141,8 @@ CLAIMS = [
     Claim('C11', 'Fig 6', 'CB: the gear displacement keeps increasing with time and is greater '
           'than in NC.', ('NC_none', 'NC_driver', 'NC_load', 'CB_none', 'CB_driver', 'CB_load'),
           c_cb_disp, 'CB displacement growing, > NC'),
-    Claim('C12', 'Fig 6', 'CB: steady DTE over the overlap range, without repeated jumps, in every '
-          'excitation condition (the clutch mitigates the excitation).', ('CB_driver',),
+    Claim('C12', 'Fig 6', 'CB: steady DTE over the overlap range, without repeated jumps, in '
+          'every excitation condition (the clutch mitigates the excitation).', ('CB_driver',),
           c_cb_steady_classes, 'CB steady, no repeated jumps'),
     Claim('C13', 'Fig 6', 'CB: the overlap range is narrower with excitation than without.',
           ('CB_none', 'CB_driver'), c_cb_narrower, 'CB band narrower with excitation'),
@@ -159,8 +159,8 @@ CLAIMS = [
     Claim('C17', 'Fig 8', 'The clutch dynamics dominate the gear installed near the clutch.',
           ('CI_driver',), c_not_assessed(
               'The mesh ties the two gears to within DTE/r (µm against mrad of clutch wind-up), '
-              'so neither ODTE nor the two mean gear angles in the CSV separate "the gear near the '
-              'clutch" from the other; no measure was defined for it.'),
+              'so neither ODTE nor the two mean gear angles in the CSV separate "the gear near '
+              'the clutch" from the other; no measure was defined for it.'),
           'clutch dominates near gear'),
     Claim('C18', 'Fig 9', 'NC: as the load inertia increases, the overlap band shifts to lower '
           'frequencies.', ('NC_driver',) + tuple(inertia_cases('NC', 'driver')),
@@ -195,8 +195,8 @@ CLAIMS = [
     Claim('C26', 'Fig 11', 'NC at b = 5 µm: a hardening nonlinearity from double-side contact.',
           (backlash_case('NC', 5.0), 'NC_driver'), c_nc_b5, 'NC b=5 µm hardening, double contact'),
     Claim('C27', 'Fig 11', 'CB: the DTE is barely affected by the backlash.',
-          tuple(backlash_case(c, b) for c in ('NC', 'CB') for b in HALF_BACKLASH_UM), c_cb_backlash,
-          'CB barely affected by backlash'),
+          tuple(backlash_case(c, b) for c in ('NC', 'CB') for b in HALF_BACKLASH_UM),
+          c_cb_backlash, 'CB barely affected by backlash'),
     Claim('C28', 'Fig 11', 'CB: no double-side contact even at a very small backlash.',
           (backlash_case('CB', 5.0), backlash_case('NC', 5.0)), c_cb_no_backside,
           'CB no double-side contact at b=5 µm'),

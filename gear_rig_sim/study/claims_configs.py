@@ -151,7 +151,8 @@ def c_nc_disp(ctx):
                      f'|θ1| rises between {100 * m["gear1_growth_fraction"]:.0f} % of the points')
         fwd.append(m['gear1_final_rad'] > 0)
         inc.append(grows(m))
-        nums[n] = {k: m[k] for k in ('gear1_first_rad', 'gear1_final_rad', 'gear1_growth_fraction')}
+        nums[n] = {k: m[k] for k in ('gear1_first_rad', 'gear1_final_rad',
+                                     'gear1_growth_fraction')}
     m0 = ctx.m('NC_none')
     parts.append(f'without excitation |θ1 − θ1,static| stays ≤ {rad(m0["gear1_maxabs_rad"])}')
     ev = '; '.join(parts) + '. Forward is the nominal rotation direction (positive).'
@@ -211,8 +212,9 @@ def c_cb_steady(ctx):
     nc = [f'NC_{e}' for e in ('none', 'driver', 'load') if ctx.has(f'NC_{e}')]
     nc_uns = [n for n in nc if ctx.m(n)['band_unsteady']]
     ev = '; '.join(parts) + (f'. For contrast, NC is unsteady in {len(nc_uns)} of {len(nc)} '
-                             f'excitation conditions' + (', so the clutch has no unsteadiness '
-                                                          'to remove here.' if not nc_uns else '.')
+                             f'excitation conditions'
+                             + (', so the clutch has no unsteadiness to remove here.'
+                                if not nc_uns else '.')
                              if nc else '.')
     return (HOLDS if all(st) else PARTLY if any(st) else NOT), ev, {'steady': st}
 

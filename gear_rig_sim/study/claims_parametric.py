@@ -40,8 +40,9 @@ def c_nc_inertia_shift(ctx):
         s = _inertia_series(ctx, 'NC', exc, lambda m: m['primary_band_hz'])
         others = dict(_inertia_series(ctx, 'NC', exc, lambda m: len(m['intervals']) - 1))
         parts.append(f'{exc}: ' + ', '.join(
-            f'{fmt_num(j)}x {band_s(b)}' + (f' (+{others[j]} other interval(s))'
-                                              if others.get(j) else '') for j, b in s))
+            f'{fmt_num(j)}x {band_s(b)}'
+            + (f' (+{others[j]} other interval(s))' if others.get(j) else '')
+            for j, b in s))
         lo = [b[0] for _, b in s if b]
         hi = [b[1] for _, b in s if b]
 
@@ -91,7 +92,8 @@ def c_nc_inertia_dominant(ctx):
                    f', the band centre spreads by {100 * spread:.0f} %, max displacement ranges '
                    f'×{dr:.2f} over the inertias')
     nc, cb = nums['NC'], nums['CB']
-    a = nc['band_centre_spread'] >= 0.10 and nc['band_centre_spread'] > 3 * cb['band_centre_spread']
+    a = (nc['band_centre_spread'] >= 0.10
+         and nc['band_centre_spread'] > 3 * cb['band_centre_spread'])
     b = nc['displacement_range'] >= 2
     ev = '; '.join(out) + ('. Verdict: NC band centre spread ≥ 10 % and > 3× CB\'s, and NC '
                            'displacement varying at least ×2.')
@@ -154,7 +156,7 @@ def c_cb_inertia_disp(ctx):
                 loc = m['gear1_maxabs_rad'] / max(m['gear1_median_abs_rad'], 1e-300)
                 s.append((j, m['gear1_maxabs_rad'], m['gear1_maxabs_at_hz'], loc))
         parts.append(f'{exc}: ' + ', '.join(f'{fmt_num(j)}x {rad(v)} at {hz(f)} '
-                                             f'(max/median ×{loc:.1f})' for j, v, f, loc in s))
+                                            f'(max/median ×{loc:.1f})' for j, v, f, loc in s))
         nums[exc] = s
         d = {j: (v, loc) for j, v, _, loc in s}
         if 10.0 in d and 1.0 in d:
@@ -280,7 +282,8 @@ def c_cb_no_backside(ctx):
     ev = (f'CB at b = {fmt_num(HALF_BACKLASH_UM[0])} µm: back-side contact at '
           f'{frac(m["backside_points"], m["ok_points"])} of the points, up to '
           f'{100 * m["backside_max_fraction"]:.1f} % of a window, over '
-          f'{", ".join(band_s(r) for r in runs) or "nowhere"} (NC: {nc["backside_points"]} points, '
+          f'{", ".join(band_s(r) for r in runs) or "nowhere"} '
+          f'(NC: {nc["backside_points"]} points, '
           f'up to {100 * nc["backside_max_fraction"]:.1f} %).')
     return (HOLDS if m['backside_points'] == 0 else NOT), ev, \
         {'backside_points': m['backside_points'],
@@ -339,8 +342,8 @@ def c_kc(ctx):
             break
     gone = [(mult, loop_gone(ctx, kc_case('CB', mult), 'CB_driver')) for mult in KC_MULTIPLES
             if ctx.has(kc_case('CB', mult))]
-    flat = [fmt_num(mult) + 'x' for mult in KC_MULTIPLES if ctx.has(kc_case('CB', mult))
-             and not ctx.m(kc_case('CB', mult))['intervals']]
+    flat = [fmt_num(mult) + 'x' for mult in KC_MULTIPLES
+            if ctx.has(kc_case('CB', mult)) and not ctx.m(kc_case('CB', mult))['intervals']]
     unst = _above_threshold(series)
     unst_any = any(u for m, u in series if m > 1.0)
     lost = any(g for m, g in gone if m > 1.0)

@@ -37,7 +37,11 @@ DOC_NAME = 'paper_reproduction.md'
 
 
 def is_paper_settings(settings: dict) -> bool:
-    """Return True when the sweep ran at the paper's grid and windows (else the page says REDUCED)."""
+    """
+    Return True when the sweep ran at the paper's grid and windows.
+
+    Else the page says REDUCED.
+    """
     return all(settings[k] == v for k, v in PAPER.as_dict().items())
 
 
@@ -77,8 +81,8 @@ def render_markdown(study: Study, claims: list[dict], info: dict) -> str:
         L.append(f'* **Wall time**: {t["sweeps_wall_s"]:.1f} s for the sweeps '
                  f'({t["cases_run"]} cases on {t.get("cluster") or str(t["jobs"]) + " processes"}'
                  f', {t["cpu_count"]} cores; load '
-                 f'average {t["loadavg_before"]:.2f} before the run), {t["total_wall_s"]:.1f} s in '
-                 'all up to writing this page.')
+                 f'average {t["loadavg_before"]:.2f} before the run), '
+                 f'{t["total_wall_s"]:.1f} s in all up to writing this page.')
     L.append('* Files: one CSV per case, one PNG per figure and `results.json` in '
              f'`{info["out"]}`.')
     L.append('')
@@ -119,13 +123,13 @@ def render_markdown(study: Study, claims: list[dict], info: dict) -> str:
     L.append('')
     L.append('## How it is measured')
     L.append('')
-    L.append(f'* **ODTE** is eq. (8), the RMS of the per-step DTE difference over the averaging '
-             f'window (`odte_m` in the CSV). It scales with dt and with frequency.')
+    L.append('* **ODTE** is eq. (8), the RMS of the per-step DTE difference over the averaging '
+             'window (`odte_m` in the CSV). It scales with dt and with frequency.')
     L.append(f'* **Jump**: neighbouring points of one sweep direction whose ODTE differs by more '
              f'than ×{JUMP_RATIO:g} (`sweep.summary.find_jumps`).')
     L.append(f'* **Multi-valued intervals**: contiguous runs of grid frequencies where the up and '
-             f'down ODTE differ by more than {100 * BAND_TOLERANCE:.0f} % of the smaller, runs one '
-             'agreeing point apart merged. The **overlap band** of a case is the interval of '
+             f'down ODTE differ by more than {100 * BAND_TOLERANCE:.0f} % of the smaller, runs '
+             'one agreeing point apart merged. The **overlap band** of a case is the interval of '
              'its primary resonance: of the intervals that end below 1.05 fn, the highest '
              '(a softening loop lies below fn), else the interval nearest fn; fn is the '
              'frequency of the linearised mode (teeth and clutches engaged) with the largest '
@@ -176,9 +180,9 @@ def render_markdown(study: Study, claims: list[dict], info: dict) -> str:
              f'direction; holds at ≥ {100 * ENTIRE_RANGE:.0f} %, does not hold below 50 % in '
              f'every comparison, partly otherwise.')
     L.append(f'* **"Almost the same"**: peak ODTE within {100 * SAME_PEAK:.0f} % and overlap-band '
-             f'edges within {SAME_EDGES} grid steps. **"Barely / little / not much"**: peak within '
-             f'{100 * BARELY_PEAK:.0f} % and edges within {BARELY_EDGES} grid steps (band centres '
-             f'within 5 % for the load inertia).')
+             f'edges within {SAME_EDGES} grid steps. **"Barely / little / not much"**: peak '
+             f'within {100 * BARELY_PEAK:.0f} % and edges within {BARELY_EDGES} grid steps '
+             f'(band centres within 5 % for the load inertia).')
     L.append('* **Gear displacement**: the window mean of θ1 (`gear1_displacement_rad`) minus its '
              'static-equilibrium value (0 without an input clutch, −Ti/Kc = −0.01 rad with '
              'one). *Increasing with time*: |θ1 − θ1,static| rises between at least 60 % of '
@@ -234,10 +238,10 @@ def render_markdown(study: Study, claims: list[dict], info: dict) -> str:
                  f'claims; verdicts that change: {", ".join(changed) or "none"}.')
     tr = info.get('transfer', {})
     if tr:
-        L.append('* **The excitation reading with clutches, not run.** Under the rig\'s excitation '
-                 'the linearised gear-1 vibration per unit Θ, over the shaft frequencies '
-                 f'{tr["NC_driver"]["f_lo_hz"]:g}–{tr["NC_driver"]["f_hi_hz"]:g} Hz of the '
-                 'sweep, is '
+        L.append('* **The excitation reading with clutches, not run.** Under the rig\'s '
+                 'excitation the linearised gear-1 vibration per unit Θ, over the shaft '
+                 f'frequencies {tr["NC_driver"]["f_lo_hz"]:g}–{tr["NC_driver"]["f_hi_hz"]:g} Hz '
+                 'of the sweep, is '
                  + '; '.join(f'{k.replace("_", " ")} {v["min"]:.3f}–{v["max"]:.3f}'
                              for k, v in tr.items()) + '. In NC it is constant (the inertia '
                  'ratio), so one amplitude expresses "3 µm of resulting vibration" and the '
@@ -293,7 +297,8 @@ def orbit_section(study: Study, info: dict) -> list[str]:
     """
     Return the lines of the page's section on the traced branches.
 
-    What each branch covers, why it stopped, its special points; empty when no branch was traced or tried.
+    What each branch covers, why it stopped, its special points; empty when no branch was
+    traced or tried.
     """
     orbits = getattr(study, 'orbits', {})
     st = getattr(study, 'orbit_status', {})
@@ -371,15 +376,15 @@ def observations(study: Study) -> list[str]:
     clutched = [n for n in R if study.values(n)['clutch_config'] != 'NC']
     if clutched:
         never = [n for n in clutched if n not in kc_ok]
-        out.append(f'Of {len(clutched)} cases with clutches, {len(never)} never disengage a clutch '
-                   f'at any point; those that do are '
+        out.append(f'Of {len(clutched)} cases with clutches, {len(never)} never disengage a '
+                   f'clutch at any point; those that do are '
                    + (', '.join(f'{n} ({R[n]["metrics"]["clutch_in_disengaged_points"]}/'
                                 f'{R[n]["metrics"]["clutch_out_disengaged_points"]} points)'
                                 for n in kc_ok) or 'none')
                    + '. Without disengagement a one-way clutch is a linear spring: CB and CI/CO '
                    'then differ from NC only by decoupling the driver and load inertias.')
-    drift = [(n, R[n]['metrics']['gear1_final_rad']) for n in ('NC_driver', 'NC_load', 'CO_driver',
-                                                                'CO_load') if n in R]
+    drift = [(n, R[n]['metrics']['gear1_final_rad'])
+             for n in ('NC_driver', 'NC_load', 'CO_driver', 'CO_load') if n in R]
     if drift:
         out.append('The gear "displacement" with excitation in NC (and CO, whose gears and driver '
                    'form a free chain) is a rigid-body drift, not a vibration: the excitation '
