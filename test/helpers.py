@@ -93,7 +93,11 @@ class RigHarness:
         node.destroy_node()
 
     def record(self, topic, msg_type, qos=None):
-        """Append every message on ``topic`` to ``self.got[topic]`` (reliable, deep, or ``qos``)."""
+        """
+        Append every message on ``topic`` to ``self.got[topic]``.
+
+        Subscribed reliable and deep, or with ``qos``.
+        """
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         bucket = self.got.setdefault(topic, [])
         self.client.create_subscription(
@@ -118,7 +122,8 @@ class RigHarness:
         from std_msgs.msg import Float64MultiArray
         from std_srvs.srv import Trigger
         from gear_rig_sim.common import interface as ifc
-        types = {ifc.DTE_BATCH: Float64MultiArray, ifc.CLOCK: Clock, ifc.DIAGNOSTICS: DiagnosticArray}
+        types = {ifc.DTE_BATCH: Float64MultiArray, ifc.CLOCK: Clock,
+                 ifc.DIAGNOSTICS: DiagnosticArray}
         for topic in (ifc.JOINT_STATES, ifc.MESH_STATE, ifc.CLUTCH_STATES, ifc.CLUTCH_ENGAGED,
                       ifc.DTE_BATCH, ifc.CLOCK, ifc.DIAGNOSTICS):
             self.record(topic, types.get(topic, JointState), QoSProfile(depth=5000))

@@ -25,7 +25,11 @@ NOT_SOURCE = {'.git', '.venv', 'build', 'install', 'log', 'runs', '.pytest_cache
 
 
 def declared_console_scripts():
-    """Return the executable names from setup.py's entry_points['console_scripts'] (a literal dict)."""
+    """
+    Return the executable names from setup.py's entry_points['console_scripts'].
+
+    The entry points are read as a literal dict.
+    """
     tree = ast.parse((REPO / 'setup.py').read_text(), filename='setup.py')
     for node in ast.walk(tree):
         if isinstance(node, ast.Call) and getattr(node.func, 'id', None) == 'setup':

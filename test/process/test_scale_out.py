@@ -2,8 +2,9 @@
 Scale-out on real Dask processes.
 
 A scheduler and workers started with the ``dask`` CLI on 127.0.0.1 (free ports, no nanny, one
-thread, no dashboard), the commands run through ``--cluster`` and compared byte for byte with the local process pool; workers SIGKILLed while
-their task runs; ``--cluster local:2``; a small regime map. No mocks.
+thread, no dashboard), the commands run through ``--cluster`` and compared byte for byte with the
+local process pool; workers SIGKILLed while their task runs; ``--cluster local:2``; a small regime
+map. No mocks.
 """
 import os
 import signal
@@ -198,7 +199,7 @@ def test_a_case_that_raises_on_its_worker_is_named_and_the_others_complete(clust
         TINY + ['--no-analysis', '--case', 'a:clutch_config=NC', '--case', 'bad:backlash=2e-4',
                 '--case', 'c:clutch_config=CB', '--out', str(tmp_path / 'r.csv')])
     jobs = batch_sweep.plan_jobs(args)
-    jobs[1].spec.values['backlash'] = -1.0          # past the client's check: it reaches the worker
+    jobs[1].spec.values['backlash'] = -1.0      # past the client's check: it reaches the worker
     cl = parse_cluster(cluster.address)
     import io
     for where, kw in (('dask', {'cluster': cl}), ('here', {'n_proc': 1})):

@@ -118,8 +118,10 @@ def test_three_processes_sim_sweep_and_client(rclpy_context, procs, tmp_path):
         procs.start('sim_node', {'clutch_config': 'CB'}, 'sim')
         sweep = procs.start('sweep_node', {'analysis': False,
                                            **grid, 'sim_node': '/sim_node', 'excitation': 'driver',
-                                           'sim_parameters': ['excitation_amplitude=4e-05'], 'output_dir': str(tmp_path),
-                                           'output_name': 'ros', 'autostart': False}, 'sweep', remaps=['__ns:=/rig'])
+                                           'sim_parameters': ['excitation_amplitude=4e-05'],
+                                           'output_dir': str(tmp_path),
+                                           'output_name': 'ros', 'autostart': False},
+                            'sweep', remaps=['__ns:=/rig'])
         # start it through its service once this process hears its result topics
         from std_srvs.srv import Trigger
         start = client.create_client(Trigger, '/rig/sweep_node/start')

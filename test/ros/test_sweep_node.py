@@ -39,7 +39,11 @@ def nc_analysed():
 
 
 def sweep_params(tmp_path, **kw):
-    """Return the node's parameters for the NC grid; the analysis is off unless a test turns it on."""
+    """
+    Return the node's parameters for the NC grid.
+
+    The analysis is off unless a test turns it on.
+    """
     from rclpy.parameter import Parameter
     p = {**NC, 'output_dir': str(tmp_path), 'exit_when_done': False, 'analysis': False, **kw}
     return [Parameter(k, value=v) for k, v in p.items()]

@@ -192,7 +192,8 @@ def test_nc_sweep_jumps_onto_a_softening_branch_with_contact_loss(nc_sweep):
 def test_numerical_fault_ends_the_sweep_writes_rows_so_far_and_exits_1(nc_sweep, tmp_path, capsys):
     rows, summary = nc_sweep
     up = [r for r in rows if r['direction'] == 'up']
-    jump = next(i for i, r in enumerate(up) if r['mesh_frequency_hz'] > summary['multivalued_band_hz'][1])
+    jump = next(i for i, r in enumerate(up)
+                if r['mesh_frequency_hz'] > summary['multivalued_band_hz'][1])
     # a DTE limit that the lower branch stays inside and the upper branch exceeds
     below = max(r['dte_max_m'] for r in up[:jump])
     assert up[jump]['dte_max_m'] > below * 1.01

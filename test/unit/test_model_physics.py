@@ -60,10 +60,12 @@ def test_simulated_free_vibration_matches_linear_eigenvalue(config):
     g = GearPair.from_values(values)
     expected = g.natural_frequencies()[-1]
     if config == 'CB':
-        # the clutches ground the gears: the mesh mode moves up towards sqrt(k0 (r1^2/I1 + r2^2/I2))
+        # the clutches ground the gears: the mesh mode moves up towards
+        # sqrt(k0 (r1^2/I1 + r2^2/I2))
         v = g.values
-        bare = math.sqrt(v['mesh_stiffness'] * (v['gear1_base_radius'] ** 2 / v['gear1_inertia']
-                                                + v['gear2_base_radius'] ** 2 / v['gear2_inertia']))
+        bare = math.sqrt(v['mesh_stiffness']
+                         * (v['gear1_base_radius'] ** 2 / v['gear1_inertia']
+                            + v['gear2_base_radius'] ** 2 / v['gear2_inertia']))
         assert expected == pytest.approx(bare / (2 * math.pi), rel=0.01)
         assert expected > 1.3 * nc_natural_frequency(v)
     assert _free_vibration_peak(values) == pytest.approx(expected, rel=0.002)

@@ -27,7 +27,8 @@ def test_a_description_and_its_reinit_note_are_not_run_together():
     Not run on as a second sentence ("... CB both Re-initialises ...").
     """
     for p in PARAMETERS:
-        [row] = [r for r in param_docs.render_table().splitlines() if r.startswith(f'| `{p.name}`')]
+        [row] = [r for r in param_docs.render_table().splitlines()
+                 if r.startswith(f'| `{p.name}`')]
         cell = row.rstrip(' |').rsplit(' | ', 1)[1]
         assert cell.startswith(p.description)
         rest = cell[len(p.description):]
