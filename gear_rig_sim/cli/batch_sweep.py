@@ -63,7 +63,7 @@ CASE_NAME = re.compile(r'^[A-Za-z0-9][A-Za-z0-9_.-]*$')
 
 
 class UsageError(Exception):
-    """Argparse's own complaint (unknown option, missing value)."""
+    """argparse's own complaint (unknown option, missing value)."""
 
 
 class _Parser(argparse.ArgumentParser):

@@ -25,7 +25,7 @@ from ..common.interface import DTE_BATCH
 
 
 def _write_summary(ns, report):
-    """Summary.json with the recovered counts; the line that reports the recovery."""
+    """Write summary.json with the recovered counts; print the line that reports the recovery."""
     topics = summarize_bag(ns.bag, (ns.dte_topic,))
     old = read_summary(ns.bag)
     summary = {

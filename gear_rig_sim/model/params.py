@@ -45,7 +45,7 @@ class Param:
 
     @property
     def type(self) -> type:
-        """Bool, int, float, str, or list (a list of strings)."""
+        """Return the value type: bool, int, float, str, or list (a list of strings)."""
         return list if isinstance(self.default, (list, tuple)) else type(self.default)
 
     def coerce(self, value: Any) -> Any:

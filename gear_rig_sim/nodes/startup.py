@@ -117,7 +117,7 @@ def _first_line(exc) -> str:
 
 
 def _rcl_reason(exc: Exception) -> str:
-    """Rcl's own complaint in one line (what it says before its source locations)."""
+    """Return rcl's own complaint in one line (what it says before its source locations)."""
     text = ' '.join(str(exc).split())
     text = text.removeprefix('failed to initialize rcl: ')
     return text.split(', at /')[0]

@@ -110,7 +110,11 @@ _MAIN_LOBE_BINS = {'hann': 1, 'flattop': 4}
 
 
 def base_period(mesh_frequency: float, gear1_teeth: int) -> float:
-    """Lcm(2, Z) / fm: the shortest span on which mesh order 0.5 and every shaft order are bins."""
+    """
+    Return the base period lcm(2, Z) / fm.
+
+    The shortest span on which mesh order 0.5 and every shaft order are bins.
+    """
     return math.lcm(2, int(gear1_teeth)) / mesh_frequency
 
 
