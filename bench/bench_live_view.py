@@ -1,4 +1,5 @@
-"""Does live_view slow the rig? The sim's achieved real-time factor with and without it.
+"""
+Does live_view slow the rig? The sim's achieved real-time factor with and without it.
 
     python bench/bench_live_view.py                  # 3 pairs of 12 s runs, fast mode
     python bench/bench_live_view.py --pairs 2 --seconds 8
@@ -131,7 +132,7 @@ def one_run(with_view: bool, seconds: float, domain: int, tmp: Path, index: int,
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--pairs', type=int, default=3)
     ap.add_argument('--seconds', type=float, default=12.0)
     args = ap.parse_args(argv)

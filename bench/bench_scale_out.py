@@ -14,7 +14,8 @@ Scale-out: the Dask backend against the local process pool, on this machine's co
    (the same frequency range, a third of the points), scaled to 324 points, and extrapolated to
    64 workers.
 
-Run: python bench/bench_scale_out.py [--repeats N] [--skip-map]   (or: make bench BENCH_ARGS=scale_out)
+Run: python bench/bench_scale_out.py [--repeats N] [--skip-map]
+(or: make bench BENCH_ARGS=scale_out)
 """
 from __future__ import annotations
 
@@ -87,7 +88,7 @@ def timed_pool(items, jobs=2):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--repeats', type=int, default=2)
     ap.add_argument('--tasks', type=int, default=16, help='short sweeps in the overhead batch')
     ap.add_argument('--skip-map', action='store_true', help='leave out part 4')

@@ -1,4 +1,5 @@
-"""The case catalogue of the paper study: every up-and-down sweep the verdicts read, by name.
+"""
+The case catalogue of the paper study: every up-and-down sweep the verdicts read, by name.
 
 A case is a set of model overrides on Table 1 (``model_defaults``). The values swept (inertia
 factors, backlashes, clutch stiffness multiples, damping ratios) are the constants below; the
@@ -28,13 +29,14 @@ B_NOM_UM = 200.0
 
 
 def fmt_num(x: float) -> str:
-    """A case value as it appears in case names and labels: 2.0 -> '2', 0.5 -> '0.5'."""
+    """Format a case value as it appears in case names and labels: 2.0 -> '2', 0.5 -> '0.5'."""
     return str(int(x)) if float(x).is_integer() else f'{x:g}'
 
 
 @dataclass
 class Case:
     """One sweep of the study: its name (the CSV's stem), model overrides, family and a note."""
+
     name: str
     values: dict
     group: str
@@ -44,6 +46,7 @@ class Case:
 @dataclass(frozen=True)
 class Reading:
     """Another reading of a modelling choice: nominal case -> the case run under this reading."""
+
     key: str
     title: str
     what: str
@@ -155,5 +158,5 @@ def build_cases() -> list[Case]:
 
 
 def inertia_cases(cfg: str, exc: str) -> list[str]:
-    """The load-inertia family of one configuration and excitation, smallest inertia first."""
+    """Return the load-inertia case names of one configuration and excitation, smallest first."""
     return [inertia_case(cfg, exc, m) for m in LOAD_INERTIA_FACTORS]
