@@ -1,4 +1,5 @@
-"""live_view: the running rig in Rerun, through the same mapping and blueprint as ``replay``.
+"""
+live_view: the running rig in Rerun, through the same mapping and blueprint as ``replay``.
 
     ros2 run gear_rig_sim live_view --spawn                       # a native viewer on 127.0.0.1
     ros2 run gear_rig_sim live_view --connect [URL]               # a viewer that is running
@@ -284,9 +285,11 @@ class LiveView(Node):
 
     # ------------------------------------------------------------------ callbacks
     def _subscribe(self, kind, mtype, topic, qos):
-        """A raw subscription whose callback also takes what else is queued (up to
+        """
+        A raw subscription whose callback also takes what else is queued (up to
         DRAIN_MAX): the executor costs far more per message (it rebuilds and waits on its wait
-        set) than the append, and would fall behind the fast-mode sim otherwise."""
+        set) than the append, and would fall behind the fast-mode sim otherwise.
+        """
         queue = self._q[kind]
         holder = {}
 
@@ -366,8 +369,10 @@ class LiveView(Node):
             self._check_link()
 
     def _decimation(self, rate: float):
-        """k for an input of ``rate`` DTE samples per wall second: a power of two, so that the
-        min/max pairs stay within --max-dte-rate; it steps down only with 25 % headroom."""
+        """
+        k for an input of ``rate`` DTE samples per wall second: a power of two, so that the
+        min/max pairs stay within --max-dte-rate; it steps down only with 25 % headroom.
+        """
         budget = self.opts.max_dte_rate
         if rate <= 0:                             # paused or gone: keep what it was
             return

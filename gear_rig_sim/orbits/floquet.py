@@ -1,4 +1,5 @@
-"""Floquet multipliers from central finite differences of the flow map.
+"""
+Floquet multipliers from central finite differences of the flow map.
 
 The monodromy matrix is the derivative of the period map P(z) = z(nT). It is built column by
 column from (P(z + h_i e_i) - P(z - h_i e_i)) / 2h_i, with h_i the coordinate's own scale
@@ -20,6 +21,7 @@ from .flow import FlowMap, FlowResult
 @dataclass
 class Linearisation:
     """Everything one FD sweep around (z, λ) gives: the base flow, monodromy and dP/dλ."""
+
     base: FlowResult
     monodromy: np.ndarray
     d_lambda: np.ndarray | None      # dP/dμ for the continuation variable μ, if asked
@@ -27,7 +29,8 @@ class Linearisation:
 
 def monodromy(flow: FlowMap, z: np.ndarray, lam: float, record: bool = True,
               mu_step: tuple[float, float] | None = None) -> Linearisation:
-    """Monodromy at (z, λ) by central differences; optionally dP/dμ too.
+    """
+    Monodromy at (z, λ) by central differences; optionally dP/dμ too.
 
     ``mu_step = (λ-, λ+)`` are the parameter values at μ ∓ δμ; the derivative is returned per
     unit μ with δμ = 1 (the caller divides). 2·dim + 1 flows, + 2 with ``mu_step``.
@@ -56,7 +59,8 @@ def multipliers(m: np.ndarray) -> np.ndarray:
 
 
 def product_multipliers(jacobians: list[np.ndarray], sweeps: int = 6) -> np.ndarray:
-    """Eigenvalues of M_{m-1}···M_0 without forming the product (periodic QR).
+    """
+    Eigenvalues of M_{m-1}···M_0 without forming the product (periodic QR).
 
     Over 50 mesh periods the multipliers span 1e-30 to 1e+20; the product's eigenvalues by
     ``eigvals`` are then accurate only to ε·|M| ≈ 1e4 absolute, and the small ones (and so the
@@ -101,7 +105,8 @@ def product_multipliers(jacobians: list[np.ndarray], sweeps: int = 6) -> np.ndar
 
 
 def free_rotation_multiplier(flow: FlowMap, z: np.ndarray, lam: float) -> float | None:
-    """d(free angle after nT)/d(free angle at 0), by a central difference; None if no free angle.
+    """
+    d(free angle after nT)/d(free angle at 0), by a central difference; None if no free angle.
 
     It is 1 for any orbit: turning the whole train changes nothing the forces see. It is
     computed rather than asserted so that a chart that leaked the free angle into the dynamics
@@ -134,7 +139,8 @@ def period_doubling_test(mu: np.ndarray) -> float:
 
 
 def neimark_sacker_test(mu: np.ndarray) -> float:
-    """Π over pairs i<j of (μ_i μ_j - 1): zero when a complex pair has |μ| = 1.
+    """
+    Π over pairs i<j of (μ_i μ_j - 1): zero when a complex pair has |μ| = 1.
 
     It is also zero for a real pair with μ_i μ_j = 1 (a neutral saddle), so a sign change is
     accepted as Neimark-Sacker only if the located point has a complex pair on the circle.

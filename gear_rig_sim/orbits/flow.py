@@ -1,4 +1,5 @@
-"""The flow map of the gear pair over one forcing period, on the rig's own compiled kernel.
+"""
+The flow map of the gear pair over one forcing period, on the rig's own compiled kernel.
 
 A periodic orbit is a fixed point of this map. The map integrates with ``kernel.advance`` on a
 copy of the packed parameter vector whose ``P_DT`` is ``T/N``, so that a forcing period is a
@@ -33,7 +34,8 @@ class OrbitFault(RuntimeError):
 
 
 def forcing_mesh_cycles(values: Mapping[str, Any]) -> int:
-    """Mesh cycles in one forcing period: 1 without excitation, Z / gcd(Z, p) with it.
+    """
+    Mesh cycles in one forcing period: 1 without excitation, Z / gcd(Z, p) with it.
 
     The stiffness repeats every mesh cycle and the excitation every Z/p mesh cycles, so both
     repeat together after the least common multiple, Z / gcd(Z, p) mesh cycles.
@@ -51,7 +53,8 @@ def forcing_period(values: Mapping[str, Any], mesh_frequency: float | None = Non
 
 
 class Chart:
-    """Linear change of the kernel's angles (θ1, θ2, θo) to coordinates c = C·θ, and back.
+    """
+    Linear change of the kernel's angles (θ1, θ2, θo) to coordinates c = C·θ, and back.
 
     The same matrix maps the rates. Per configuration the rows of C are:
 
@@ -167,6 +170,7 @@ def check_continuation_parameter(name: str) -> None:
 @dataclass
 class FlowResult:
     """End state of one flow, plus (when recorded) the DTE samples and the kernel's sums."""
+
     z: np.ndarray
     y_end: np.ndarray
     dte: np.ndarray | None = None
@@ -174,7 +178,8 @@ class FlowResult:
 
 
 class FlowMap:
-    """z -> z(n T) for the model at parameter value λ, on ``steps`` fixed steps per period.
+    """
+    z -> z(n T) for the model at parameter value λ, on ``steps`` fixed steps per period.
 
     ``values`` is a complete validated value set; ``parameter`` the name varied (``
     mesh_frequency`` or any float model parameter). ``phase`` is the mesh phase (cycles) of the
@@ -243,7 +248,8 @@ class FlowMap:
 
     def segment(self, z: np.ndarray, lam: float, phase: float, steps: int,
                 record: bool = False, rigid: tuple[float, float] = (0.0, 0.0)) -> FlowResult:
-        """Integrate ``steps`` steps of T/N from reduced state z at mesh phase ``phase``.
+        """
+        Integrate ``steps`` steps of T/N from reduced state z at mesh phase ``phase``.
 
         A piece of the period map, for multiple shooting (``segments.Segments``): the step is
         the period map's own, so the pieces compose to the map exactly.

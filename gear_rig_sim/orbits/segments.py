@@ -1,4 +1,5 @@
-"""Multiple shooting: the period map as a composition of m pieces, each with its own unknown.
+"""
+Multiple shooting: the period map as a composition of m pieces, each with its own unknown.
 
 With excitation the forcing period is Z/gcd(Z, p) mesh periods (50 at the defaults). Over 50
 mesh periods a stable orbit's multipliers are ~0.6⁵⁰ ≈ 1e-12, far below what a difference of
@@ -28,6 +29,7 @@ from .flow import FlowMap, FlowResult
 @dataclass
 class SegmentLinearisation:
     """One FD sweep over all pieces: the base flows, each piece's Jacobian, and dP_k/dμ."""
+
     bases: list[FlowResult]
     jacobians: list[np.ndarray]            # M_k
     d_lambda: list[np.ndarray] | None      # P_k(λ+) - P_k(λ-), per unit of the caller's δ
@@ -36,8 +38,10 @@ class SegmentLinearisation:
 
 
 def auto_segments(flow: FlowMap) -> int:
-    """1 without excitation (one mesh period: nothing to gain); otherwise one piece per mesh
-    period of the n·T map."""
+    """
+    1 without excitation (one mesh period: nothing to gain); otherwise one piece per mesh
+    period of the n·T map.
+    """
     if flow.mesh_cycles == 1:
         return 1
     return flow.mesh_cycles * flow.period_multiple
@@ -65,8 +69,10 @@ SPARSE_ABOVE = 16
 
 
 def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x = b: dense LAPACK for a small system, SuperLU (partial pivoting) for a large one.
-    ``np.linalg.LinAlgError`` if a is singular either way."""
+    """
+    a x = b: dense LAPACK for a small system, SuperLU (partial pivoting) for a large one.
+    ``np.linalg.LinAlgError`` if a is singular either way.
+    """
     if a.shape[0] <= SPARSE_ABOVE:
         return np.linalg.solve(a, b)
     try:
@@ -155,10 +161,12 @@ class Segments:
 
     def jacobian(self, lin: SegmentLinearisation, unit: np.ndarray,
                  d_mu: float | None = None) -> np.ndarray:
-        """d residual / d(Z / unit) (m·d square), and the column d/dμ when ``d_mu`` is given.
+        """
+        d residual / d(Z / unit) (m·d square), and the column d/dμ when ``d_mu`` is given.
 
         ``unit`` is the per-coordinate scale of the unknowns (d values, the same at every
-        section)."""
+        section).
+        """
         h = self.flow.chart.fd_scale
         d, m = self.d, self.m
         scale = unit[None, :] / h[:, None]

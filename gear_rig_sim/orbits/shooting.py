@@ -1,4 +1,5 @@
-"""Periodic orbits by shooting: Newton on P(z) - z = 0 in the reduced coordinates.
+"""
+Periodic orbits by shooting: Newton on P(z) - z = 0 in the reduced coordinates.
 
 P is the flow map over n forcing periods (``flow.FlowMap``); its Jacobian is the monodromy from
 ``floquet.monodromy``. Unknowns and residuals are scaled by the finite-difference step of each
@@ -29,6 +30,7 @@ class NoConvergence(RuntimeError):
 @dataclass
 class OrbitStats:
     """One period of the orbit, in the sweep's terms (``metrics.WindowStats`` names)."""
+
     odte_m: float
     dte_rms_m: float
     dte_mean_m: float
@@ -43,6 +45,7 @@ class OrbitStats:
 @dataclass
 class Orbit:
     """A converged periodic orbit at parameter value ``lam``, with its stability."""
+
     lam: float
     z: np.ndarray
     period_multiple: int
@@ -64,7 +67,8 @@ class Orbit:
 
 
 def odte_at(dte: np.ndarray, period: float, dt: float) -> float:
-    """Eq. (8) at step dt for a periodic DTE sampled uniformly over one period.
+    """
+    Eq. (8) at step dt for a periodic DTE sampled uniformly over one period.
 
     ODTE² is the time average of (x(t + dt) - x(t))² over the period. With x = Σ c_k e^{iω_k t}
     (ω_k = 2πk/T, the samples' trigonometric interpolant) that average is
@@ -85,7 +89,8 @@ def odte_at(dte: np.ndarray, period: float, dt: float) -> float:
 
 
 def _refined_extreme(x: np.ndarray, largest: bool) -> float:
-    """Extreme of a periodic sample sequence, refined by a parabola through the best 3 samples.
+    """
+    Extreme of a periodic sample sequence, refined by a parabola through the best 3 samples.
 
     Grazing is located where the extreme crosses ±b, so it needs the extreme between samples.
     """

@@ -1,4 +1,5 @@
-"""A continuation's branch as a Rerun recording: ODTE against the parameter, with stability.
+"""
+A continuation's branch as a Rerun recording: ODTE against the parameter, with stability.
 
 ``continuation --rrd FILE.rrd`` writes it. One 2-D view draws the diagram: each branch's
 stable runs as solid lines and its unstable runs dashed in a lighter colour (separate
@@ -74,8 +75,10 @@ def _runs(stable: np.ndarray) -> list[tuple[int, int, bool]]:
 
 
 def _dashes(xy: np.ndarray, dash: float) -> list[np.ndarray]:
-    """A polyline cut into dashes of about ``dash`` length with gaps as long (Rerun draws no
-    dashed lines); a line shorter than a dash stays whole."""
+    """
+    A polyline cut into dashes of about ``dash`` length with gaps as long (Rerun draws no
+    dashed lines); a line shorter than a dash stays whole.
+    """
     seg = np.hypot(*np.diff(xy, axis=0).T)
     s = np.r_[0.0, np.cumsum(seg)]
     if s[-1] <= 2 * dash:

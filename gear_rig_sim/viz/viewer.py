@@ -1,4 +1,5 @@
-"""Rerun viewers and servers on loopback, and a link to one that may come and go.
+"""
+Rerun viewers and servers on loopback, and a link to one that may come and go.
 
 The SDK's own ``rr.spawn`` and ``rr.serve_grpc`` listen on all interfaces (0.0.0.0), so the
 viewer processes here are the ``rerun`` CLI started with ``--bind`` (127.0.0.1 unless the user
@@ -29,8 +30,10 @@ QUIET_RUST_LOG = 'warn,re_sdk=off,re_grpc_client=off'
 
 
 def quiet_sdk_logging() -> None:
-    """Silence the SDK's repeated connection errors (before ``import rerun``), unless the user
-    set ``RUST_LOG``."""
+    """
+    Silence the SDK's repeated connection errors (before ``import rerun``), unless the user
+    set ``RUST_LOG``.
+    """
     os.environ.setdefault('RUST_LOG', QUIET_RUST_LOG)
 
 
@@ -139,8 +142,10 @@ def serve_web(bind: str, port: int, web_port: int, server_memory_limit: str,
 
 
 def severed(rec) -> str | None:
-    """The SDK's complaint if the stream's gRPC connection is gone, else None (waits at most
-    20 ms: a healthy stream that is still sending is not an error)."""
+    """
+    The SDK's complaint if the stream's gRPC connection is gone, else None (waits at most
+    20 ms: a healthy stream that is still sending is not an error).
+    """
     try:
         rec.flush(timeout_sec=0.02)
     except RuntimeError as exc:
@@ -151,7 +156,8 @@ def severed(rec) -> str | None:
 
 
 class ViewerLink:
-    """One gRPC viewer for a :class:`~gear_rig_sim.viz.rerun_map.Streams`, kept connected.
+    """
+    One gRPC viewer for a :class:`~gear_rig_sim.viz.rerun_map.Streams`, kept connected.
 
     ``make_stream(url)`` returns a new RecordingStream with a GrpcSink to ``url``; ``log(text)``
     reports. :meth:`check` (call it about once a second) returns ``'connected'`` when a stream was

@@ -1,5 +1,7 @@
-"""Periodic orbits, Floquet multipliers and continuation (gear_rig_sim.orbits), each checked
-against physics or an independent method: linear modes, the sweeps, a long integration, scipy."""
+"""
+Periodic orbits, Floquet multipliers and continuation (gear_rig_sim.orbits), each checked
+against physics or an independent method: linear modes, the sweeps, a long integration, scipy.
+"""
 import json
 import math
 
@@ -37,7 +39,8 @@ def nc_branch():
 
 @pytest.mark.parametrize('config,fm', [('NC', 2000.0), ('CB', 2500.0)])
 def test_linear_multipliers_are_exp_lambda_t(config, fm):
-    """Constant stiffness, teeth in contact: multipliers = exp(λT) of linear_system's modes.
+    """
+    Constant stiffness, teeth in contact: multipliers = exp(λT) of linear_system's modes.
 
     128 steps per mesh period (T/N = 3.9e-6 s at 2000 Hz, 3.1e-6 s at 2500 Hz): DP5's error
     on the multipliers is then ~1e-9, well inside 1e-6.
@@ -98,9 +101,11 @@ def test_odte_is_eq8_at_the_sweep_dt():
 # --- folds against the sweep's jumps ---
 
 def test_folds_lie_in_the_jump_intervals_of_the_default_sweep(nc_branch):
-    """The up sweep from 1000 Hz carries its history up to 2300 Hz; above the upper fold
+    """
+    The up sweep from 1000 Hz carries its history up to 2300 Hz; above the upper fold
     the upper branch is the only attractor, so turning back there reproduces the full down
-    sweep's history below 2300 Hz. The grid is the default's (1000 * 1.01^n)."""
+    sweep's history below 2300 Hz. The grid is the default's (1000 * 1.01^n).
+    """
     rows = run_sweep(SweepSpec(f_start=1000.0, f_stop=2300.0, ratio=1.01, direction='updown'))
     up = [j for j in find_jumps(*branch(rows, 'up')) if j['kind'] == 'up']
     down = [j for j in find_jumps(*branch(rows, 'down')) if j['kind'] == 'down']
@@ -158,10 +163,12 @@ def test_unstable_orbit_between_the_folds_connects_the_stable_branches(nc_branch
 # --- non-smooth mesh force ---
 
 def test_fd_multipliers_match_the_decay_of_a_perturbation_with_contact_loss():
-    """Upper branch at 2500 Hz, teeth apart ~40 % of the time, so the mesh force has a kink at
+    """
+    Upper branch at 2500 Hz, teeth apart ~40 % of the time, so the mesh force has a kink at
     each edge. A small perturbation, integrated by the kernel over 25 periods, decays at the
     FD multipliers' modulus. (The case with mesh_damping_in_backlash false is a limit: see
-    docs/orbits.md, "Force jumps".)"""
+    docs/orbits.md, "Force jumps".)
+    """
     model = GearPair.from_values({})
     rig = Rig(model, 2500.0)
     rig.run(100_000)
@@ -186,8 +193,10 @@ PD_CASE = {'mesh_damping_ratio': 0.02}
 
 
 def _mathieu_monodromy(values, fm):
-    """Independent: the linear Mathieu-Hill equation of the DTE with the teeth in contact,
-    δx'' = -(r1²/J1 + r2²/J2)(c δx' + k(t) δx), integrated by scipy's DOP853."""
+    """
+    Independent: the linear Mathieu-Hill equation of the DTE with the teeth in contact,
+    δx'' = -(r1²/J1 + r2²/J2)(c δx' + k(t) δx), integrated by scipy's DOP853.
+    """
     model = GearPair.from_values(values)
     p = model.p
     inv_m = p[K.P_R1] ** 2 / p[K.P_J1] + p[K.P_R2] ** 2 / p[K.P_J2]
@@ -250,7 +259,8 @@ def test_forcing_period_with_excitation():
 # --- force jumps: saltation through wide finite differences ---
 
 def test_wide_fd_multipliers_carry_the_saltation_of_a_jumping_force():
-    """mesh_damping_in_backlash false at 2500 Hz (teeth apart 40 % of the time): the damping
+    """
+    mesh_damping_in_backlash false at 2500 Hz (teeth apart 40 % of the time): the damping
     force jumps by c·ẋ at each edge. At 8192 steps per period the fixed-step map is a fine
     staircase (pieces of ~1e-9 m, jumps of ~4e-6 m/s). An FD step of 1e3-3e3 default steps
     spans hundreds of pieces, and its multipliers agree with the monodromy fitted to the decay
@@ -258,7 +268,8 @@ def test_wide_fd_multipliers_carry_the_saltation_of_a_jumping_force():
     the FD step) and with each other. The default step (×1) stays inside one piece and gives
     the product of the per-step Jacobians, without the saltation term: its trace is off by
     0.016. (|μ| differs less, 0.817 against 0.816: for a complex pair |μ|² = det M, and the
-    saltation matrices of a jump in damping force have det 1.)"""
+    saltation matrices of a jump in damping force have det 1.)
+    """
     from gear_rig_sim.orbits.floquet import monodromy, multipliers
     fm, n = 2500.0, 8192
     model = GearPair.from_values({'mesh_damping_in_backlash': False})
@@ -298,9 +309,11 @@ def test_wide_fd_multipliers_carry_the_saltation_of_a_jumping_force():
 # --- Neimark-Sacker ---
 
 def _hill_monodromy(values, fm):
-    """Independent: the linear Hill equation M q'' + C q' + K(k(t)) q = 0 with the teeth in
+    """
+    Independent: the linear Hill equation M q'' + C q' + K(k(t)) q = 0 with the teeth in
     contact and the clutches engaged (linear_system's matrices, k(t) the kernel's Fourier
-    stiffness), over one mesh period with scipy's DOP853."""
+    stiffness), over one mesh period with scipy's DOP853.
+    """
     model = GearPair.from_values(values)
     m, k0, c = linear_system(model.values, 0.0)
     g = linear_system(model.values, 1.0)[1] - k0
@@ -320,9 +333,11 @@ NS_CASE = {'clutch_config': 'CB', 'clutch_stiffness': 1.5e5, 'mesh_damping_ratio
 
 
 def test_neimark_sacker_of_a_combination_resonance_in_cb():
-    """CB, a stiff clutch (1.5e5 N m/rad) and light damping, no excitation: a complex pair
+    """
+    CB, a stiff clutch (1.5e5 N m/rad) and light damping, no excitation: a complex pair
     of the period-1 orbit leaves the unit circle at 4227.8 Hz (arg μ ≈ 31.5°) while the teeth
-    stay in contact, so the linear Hill equation (scipy) confirms it independently."""
+    stay in contact, so the linear Hill equation (scipy) confirms it independently.
+    """
     r = continue_branch(NS_CASE, ContinuationSettings(start=4215.0, stop=4240.0,
                                                       branch_switching=False))
     assert r.stop_reason.startswith('parameter_bound')
@@ -348,10 +363,12 @@ def test_neimark_sacker_of_a_combination_resonance_in_cb():
 # --- excitation: multiple shooting through the folds ---
 
 def test_driver_excited_branch_passes_both_folds_of_the_secondary_resonance():
-    """NC, driver excitation (T = 50/fm), 1000-1300 Hz: up the lower branch, round the fold
+    """
+    NC, driver excitation (T = 50/fm), 1000-1300 Hz: up the lower branch, round the fold
     near 1153 Hz, back along the unstable middle branch, round the fold near 1022 Hz and up
     the upper branch to the bound. Checked against a settled Rig run (the sweep's kernel at
-    its dt, not the flow map) and against single shooting of the 50T map."""
+    its dt, not the flow map) and against single shooting of the 50T map.
+    """
     r = continue_branch({'excitation': 'driver'},
                         ContinuationSettings(start=1000.0, stop=1300.0, max_parameter_step=0.02))
     assert r.stop_reason.startswith('parameter_bound: reached stop')
@@ -387,9 +404,11 @@ def test_driver_excited_branch_passes_both_folds_of_the_secondary_resonance():
 
 
 def test_multipliers_of_a_product_keep_their_dynamic_range():
-    """Periodic QR against eigvals where eigvals is accurate, and where it is not: 50 factors
+    """
+    Periodic QR against eigvals where eigvals is accurate, and where it is not: 50 factors
     with multipliers 2.619 and -0.0191 each, so the product's are 8e20 and 1.1e-86 (their
-    product is det(A)^50)."""
+    product is det(A)^50).
+    """
     from gear_rig_sim.orbits.floquet import product_multipliers
     rng = np.random.default_rng(1)
     for d in (2, 4, 6):
@@ -472,7 +491,7 @@ def test_cli_end_to_end(tmp_path, capsys):
 
 
 def _rrd_instances(path):
-    """entity -> (static rows, instances of its positions/strips/scalars) of an .rrd."""
+    """Entity -> (static rows, instances of its positions/strips/scalars) of an .rrd."""
     from rerun.chunk import RrdReader
     out = {}
     for chunk in RrdReader(path).stream().to_chunks():
@@ -489,9 +508,11 @@ def _rrd_instances(path):
 
 
 def test_cli_rrd_logs_the_branch_with_stability_beside_a_sweep(tmp_path, capsys):
-    """--rrd: read back with rerun's RrdReader. The stable and unstable points together are
+    """
+    --rrd: read back with rerun's RrdReader. The stable and unstable points together are
     the CSV's rows, each special point of the JSON is there with its label, and so is every
-    sweep point; the blueprint is in the file."""
+    sweep point; the blueprint is in the file.
+    """
     import csv as _csv
     from rerun.chunk import RrdReader
     from gear_rig_sim.sweep.results import CSV_COLUMNS

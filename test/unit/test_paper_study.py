@@ -1,5 +1,7 @@
-"""paper_study: a reduced run writes every figure, the CSVs and a verdict page whose numbers
-come from those CSVs; the measures behind the verdicts on synthetic sweeps."""
+"""
+paper_study: a reduced run writes every figure, the CSVs and a verdict page whose numbers
+come from those CSVs; the measures behind the verdicts on synthetic sweeps.
+"""
 import json
 import math
 import re
@@ -331,8 +333,10 @@ def test_multiple_resonances_from_the_order_lines_on_hand_made_rows():
 
 
 def _direct_gaps(res, lo, hi, n=400):
-    """Frequencies of [lo, hi] where no two consecutive stable period-1 orbits of the branch
-    bracket f: the branch read directly, without the study's measures."""
+    """
+    Frequencies of [lo, hi] where no two consecutive stable period-1 orbits of the branch
+    bracket f: the branch read directly, without the study's measures.
+    """
     col = res.column
     pairs = [(a, b) for a, b in zip(res.rows, res.rows[1:]) if a['branch'] == b['branch']
              and a['period_multiple'] == 1 == b['period_multiple'] and a['stable'] and b['stable']]
