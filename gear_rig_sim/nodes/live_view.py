@@ -213,8 +213,8 @@ class LiveView(Node):
 
         # queues filled by the callbacks, emptied by the flush timer
         self._drain = True
-        self._q = {k: [] for k in (ifc.DTE_BATCH, ifc.JOINT_STATES, ifc.MESH_STATE, ifc.CLUTCH_ENGAGED,
-                                   ifc.SWEEP_ODTE)}
+        self._q = {k: [] for k in (ifc.DTE_BATCH, ifc.JOINT_STATES, ifc.MESH_STATE,
+                                   ifc.CLUTCH_ENGAGED, ifc.SWEEP_ODTE)}
         self._events: list = []
         # best effort by default: a reliable reader costs the sim acknowledgements, and
         # resends whenever the (niced) view falls behind; lost batches show in /events/view
@@ -286,9 +286,10 @@ class LiveView(Node):
     # ------------------------------------------------------------------ callbacks
     def _subscribe(self, kind, mtype, topic, qos):
         """
-        A raw subscription whose callback also takes what else is queued (up to
-        DRAIN_MAX): the executor costs far more per message (it rebuilds and waits on its wait
-        set) than the append, and would fall behind the fast-mode sim otherwise.
+        Create a raw subscription whose callback also takes what else is queued (up to DRAIN_MAX).
+
+        The executor costs far more per message (it rebuilds and waits on its wait set) than the
+        append, and would fall behind the fast-mode sim otherwise.
         """
         queue = self._q[kind]
         holder = {}
@@ -370,8 +371,10 @@ class LiveView(Node):
 
     def _decimation(self, rate: float):
         """
-        k for an input of ``rate`` DTE samples per wall second: a power of two, so that the
-        min/max pairs stay within --max-dte-rate; it steps down only with 25 % headroom.
+        Set k, the decimation factor, for an input of ``rate`` DTE samples per wall second.
+
+        k is a power of two, so that the min/max pairs stay within --max-dte-rate; it steps down
+        only with 25 % headroom.
         """
         budget = self.opts.max_dte_rate
         if rate <= 0:                             # paused or gone: keep what it was

@@ -157,7 +157,11 @@ def complex_pair_on_circle(mu: np.ndarray, tol: float = 1e-3) -> bool:
 
 
 def eigenvector(m: np.ndarray, target: complex) -> tuple[complex, np.ndarray]:
-    """The eigenpair of m whose eigenvalue is nearest ``target``; the vector made real if it can be."""
+    """
+    Return the eigenpair of m whose eigenvalue is nearest ``target``.
+
+    The vector is made real if it can be.
+    """
     w, v = np.linalg.eig(m)
     i = int(np.argmin(np.abs(w - target)))
     vec = v[:, i]

@@ -47,7 +47,11 @@ def forcing_mesh_cycles(values: Mapping[str, Any]) -> int:
 
 
 def forcing_period(values: Mapping[str, Any], mesh_frequency: float | None = None) -> float:
-    """The forcing period T in s: 1/fm, or Z / (gcd(Z, p) fm) with excitation of order p."""
+    """
+    Return the forcing period T in s.
+
+    T is 1/fm, or Z / (gcd(Z, p) fm) with excitation of order p.
+    """
     fm = values['mesh_frequency'] if mesh_frequency is None else mesh_frequency
     return forcing_mesh_cycles(values) / fm
 
@@ -213,7 +217,7 @@ class FlowMap:
         return lam if self.parameter == 'mesh_frequency' else self.values['mesh_frequency']
 
     def period(self, lam: float) -> float:
-        """n T at λ, in s."""
+        """Return n T at λ, in s."""
         return self.period_multiple * self.mesh_cycles / self.mesh_frequency(lam)
 
     def values_at(self, lam: float) -> dict:
@@ -222,7 +226,11 @@ class FlowMap:
         return out
 
     def packed(self, lam: float) -> np.ndarray:
-        """The kernel vector at λ with P_DT = T/N (range-checked, not re-validated for dt)."""
+        """
+        Return the kernel vector at λ with P_DT = T/N.
+
+        It is range-checked, not re-validated for dt.
+        """
         hit = self._cache.get(lam)
         if hit is not None:
             return hit
@@ -280,5 +288,9 @@ class FlowMap:
 
 
 def validated_values(values: Mapping[str, Any]) -> dict:
-    """The full checked value set (``gear_pair.validate``), as every entry point takes it."""
+    """
+    Return the full checked value set (``gear_pair.validate``).
+
+    This is the value set every entry point takes.
+    """
     return validate(values)

@@ -39,6 +39,8 @@ class SegmentLinearisation:
 
 def auto_segments(flow: FlowMap) -> int:
     """
+    Return the number of pieces (segments) the n·T map is cut into.
+
     1 without excitation (one mesh period: nothing to gain); otherwise one piece per mesh
     period of the n·T map.
     """
@@ -48,7 +50,11 @@ def auto_segments(flow: FlowMap) -> int:
 
 
 def _combine(bases: list[FlowResult]) -> FlowResult:
-    """The pieces' flows as one flow over the period: concatenated DTE, summed counters."""
+    """
+    Combine the pieces' flows into one flow over the period.
+
+    The DTE is concatenated, the counters are summed.
+    """
     last = bases[-1]
     if bases[0].dte is None:
         return FlowResult(last.z, last.y_end)
@@ -70,8 +76,9 @@ SPARSE_ABOVE = 16
 
 def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """
-    a x = b: dense LAPACK for a small system, SuperLU (partial pivoting) for a large one.
-    ``np.linalg.LinAlgError`` if a is singular either way.
+    Solve a x = b: dense LAPACK for a small system, SuperLU (partial pivoting) for a large one.
+
+    Raise ``np.linalg.LinAlgError`` if a is singular either way.
     """
     if a.shape[0] <= SPARSE_ABOVE:
         return np.linalg.solve(a, b)
@@ -82,7 +89,7 @@ def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def factor(a: np.ndarray):
-    """A solver for a x = b with a factored once (chord iterations): a callable b -> x."""
+    """Return a solver for a x = b with a factored once (chord iterations): a callable b -> x."""
     if a.shape[0] <= SPARSE_ABOVE:
         inv = np.linalg.inv(a)
         return lambda b: inv @ b
@@ -162,7 +169,7 @@ class Segments:
     def jacobian(self, lin: SegmentLinearisation, unit: np.ndarray,
                  d_mu: float | None = None) -> np.ndarray:
         """
-        d residual / d(Z / unit) (m·d square), and the column d/dμ when ``d_mu`` is given.
+        Return d residual / d(Z / unit) (m·d square), and the column d/dμ when ``d_mu`` is given.
 
         ``unit`` is the per-coordinate scale of the unknowns (d values, the same at every
         section).

@@ -169,7 +169,11 @@ def find_orbit(flow: FlowMap, z0: np.ndarray, lam: float, tol: float = NEWTON_TO
 
 
 def settle(flow: FlowMap, z0: np.ndarray, lam: float, periods: int) -> np.ndarray:
-    """z after ``periods`` periods of plain integration: a better guess for a stable orbit."""
+    """
+    Return z after ``periods`` periods of plain integration.
+
+    It is a better guess for a stable orbit.
+    """
     if periods <= 0:
         return np.asarray(z0, dtype=float)
     return flow.flow(z0, lam, periods=periods).z

@@ -76,8 +76,9 @@ def _runs(stable: np.ndarray) -> list[tuple[int, int, bool]]:
 
 def _dashes(xy: np.ndarray, dash: float) -> list[np.ndarray]:
     """
-    A polyline cut into dashes of about ``dash`` length with gaps as long (Rerun draws no
-    dashed lines); a line shorter than a dash stays whole.
+    Cut a polyline into dashes of about ``dash`` length with gaps as long.
+
+    Rerun draws no dashed lines. A line shorter than a dash stays whole.
     """
     seg = np.hypot(*np.diff(xy, axis=0).T)
     s = np.r_[0.0, np.cumsum(seg)]

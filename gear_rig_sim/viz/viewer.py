@@ -31,8 +31,9 @@ QUIET_RUST_LOG = 'warn,re_sdk=off,re_grpc_client=off'
 
 def quiet_sdk_logging() -> None:
     """
-    Silence the SDK's repeated connection errors (before ``import rerun``), unless the user
-    set ``RUST_LOG``.
+    Silence the SDK's repeated connection errors (call it before ``import rerun``).
+
+    Nothing changes if the user set ``RUST_LOG``.
     """
     os.environ.setdefault('RUST_LOG', QUIET_RUST_LOG)
 
@@ -126,7 +127,7 @@ class ViewerProcess:
 
 def spawn_viewer(bind: str, port: int, memory_limit: str, server_memory_limit: str,
                  log_path: str | None = None) -> ViewerProcess:
-    """The native viewer, its gRPC server on bind:port, with both memory limits."""
+    """Start the native viewer, its gRPC server on bind:port, with both memory limits."""
     return ViewerProcess([rerun_executable(), '--bind', bind, '--port', str(port),
                           '--memory-limit', memory_limit,
                           '--server-memory-limit', server_memory_limit,
@@ -143,8 +144,9 @@ def serve_web(bind: str, port: int, web_port: int, server_memory_limit: str,
 
 def severed(rec) -> str | None:
     """
-    The SDK's complaint if the stream's gRPC connection is gone, else None (waits at most
-    20 ms: a healthy stream that is still sending is not an error).
+    Return the SDK's complaint if the stream's gRPC connection is gone, else None.
+
+    It waits at most 20 ms: a healthy stream that is still sending is not an error.
     """
     try:
         rec.flush(timeout_sec=0.02)

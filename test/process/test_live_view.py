@@ -269,7 +269,7 @@ def test_the_mapping_and_live_view_import_no_rclpy_in_the_mapping():
     import ast
     root = REPO / 'gear_rig_sim'
     for path in [root / 'viz' / f'{m}.py' for m in ('rerun_map', 'rerun_layout',
-                                                      'rerun_pictures', 'spectra_map', 'viewer')]:
+                                                    'rerun_pictures', 'spectra_map', 'viewer')]:
         for node in ast.walk(ast.parse(path.read_text())):
             names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
                      [node.module or ''] if isinstance(node, ast.ImportFrom) and not node.level

@@ -379,10 +379,12 @@ def run_until_storage_fault(fake_rig, ros_env, out, log_path, *params, preexec_f
 
 def check_fault_bag(out, errno_name, stderr, ros_env):
     """
-    Exit 4's promises: one line, summary.json with the reason and the counts, metadata.yaml,
-    and every message the summary counts in the bag readable (rosbags), a prefix of what was
-    sent, in order: at once if the line says the bag is closed and readable, after `recover`
-    if it says that is needed (the last file is then cut at its last whole record).
+    Check exit 4's promises.
+
+    They are: one line, summary.json with the reason and the counts, metadata.yaml, and every
+    message the summary counts in the bag readable (rosbags), a prefix of what was sent, in
+    order: at once if the line says the bag is closed and readable, after `recover` if it says
+    that is needed (the last file is then cut at its last whole record).
     """
     lines = [ln for ln in stderr.splitlines() if ln.startswith('recorder_node: error:')]
     assert len(lines) == 1 and f'({errno_name})' in lines[0], stderr
@@ -443,7 +445,7 @@ def test_a_split_file_that_cannot_be_created_stops_with_exit_4_and_keeps_the_clo
 
 @pytest.fixture
 def small_filesystem(tmp_path):
-    """A 1 MiB tmpfs (needs root and mount rights; skipped elsewhere)."""
+    """Yield a 1 MiB tmpfs (needs root and mount rights; skipped elsewhere)."""
     mnt = tmp_path / 'small'
     mnt.mkdir()
     r = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=1m', 'tmpfs', str(mnt)],
@@ -466,6 +468,8 @@ def test_a_full_disk_stops_the_recorder_with_exit_4_and_a_readable_bag(
 def test_a_bag_of_a_sim_that_ran_before_the_recorder_starts_at_its_first_sim_stamped_message(
         rclpy_context, tmp_path):
     """
+    Check that the bag starts at its first sim-stamped message if the sim ran first.
+
     The sim has run 2 s of sim time and is paused; its /diagnostics (wall-timed) reach the
     recorder before any sim time does. The bag must still start at the first tick it holds.
     """

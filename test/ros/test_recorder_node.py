@@ -1,6 +1,4 @@
-"""
-recorder_node in process, recording the real sim node: what it records, how it decodes.
-"""
+"""recorder_node in process, recording the real sim node: what it records, how it decodes."""
 import json
 
 import numpy as np

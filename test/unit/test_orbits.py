@@ -1,6 +1,8 @@
 """
-Periodic orbits, Floquet multipliers and continuation (gear_rig_sim.orbits), each checked
-against physics or an independent method: linear modes, the sweeps, a long integration, scipy.
+Periodic orbits, Floquet multipliers and continuation (gear_rig_sim.orbits).
+
+Each is checked against physics or an independent method: linear modes, the sweeps, a long
+integration, scipy.
 """
 import json
 import math
@@ -14,7 +16,7 @@ from gear_rig_sim.model import kernel as K
 from gear_rig_sim.sweep.summary import branch, find_jumps
 from gear_rig_sim.model.gear_pair import GearPair, linear_system, mesh_damping
 from gear_rig_sim.model.rig import Rig
-from gear_rig_sim.sweep.results import read_csv, write_csv
+from gear_rig_sim.sweep.results import write_csv
 from gear_rig_sim.sweep.runner import SweepSpec, run_sweep
 from gear_rig_sim.orbits import ContinuationSettings, branch_series, continue_branch
 from gear_rig_sim.orbits.flow import FlowMap, forcing_period
@@ -93,7 +95,9 @@ def test_odte_is_eq8_at_the_sweep_dt():
     t = np.arange(512) * T / 512
     x = 1e-6 * np.sin(2 * np.pi * t / T) + 3e-7 * np.cos(6 * np.pi * t / T + 0.3)
     tt = np.linspace(0, T, 20001)[:-1]
-    f = lambda s: 1e-6 * np.sin(2 * np.pi * s / T) + 3e-7 * np.cos(6 * np.pi * s / T + 0.3)
+
+    def f(s):
+        return 1e-6 * np.sin(2 * np.pi * s / T) + 3e-7 * np.cos(6 * np.pi * s / T + 0.3)
     direct = math.sqrt(np.mean((f(tt + dt) - f(tt)) ** 2))
     assert odte_at(x, T, dt) == pytest.approx(direct, rel=1e-9)
 
@@ -102,6 +106,8 @@ def test_odte_is_eq8_at_the_sweep_dt():
 
 def test_folds_lie_in_the_jump_intervals_of_the_default_sweep(nc_branch):
     """
+    Check that the folds lie in the jump intervals of the default sweep.
+
     The up sweep from 1000 Hz carries its history up to 2300 Hz; above the upper fold
     the upper branch is the only attractor, so turning back there reproduces the full down
     sweep's history below 2300 Hz. The grid is the default's (1000 * 1.01^n).
@@ -125,7 +131,8 @@ def test_folds_lie_in_the_jump_intervals_of_the_default_sweep(nc_branch):
             re = [m[0] for m in s['multipliers'] if abs(m[1]) < 1e-12]
             assert min(abs(np.array(re) - 1.0)) < 1e-3      # a real multiplier at +1
     # the lower branch grazes +b shortly before the upper fold (the rig's notes)
-    g = [s for s in nc_branch.special_points if s['kind'] == 'grazing' and s['shortly_before_fold']]
+    g = [s for s in nc_branch.special_points
+         if s['kind'] == 'grazing' and s['shortly_before_fold']]
     assert g and g[0]['edge'] == '+b' and abs(g[0]['dte_min_m'] - 2e-4) < 1e-12
     assert nc_branch.stop_reason.startswith('parameter_bound')
 
@@ -164,6 +171,8 @@ def test_unstable_orbit_between_the_folds_connects_the_stable_branches(nc_branch
 
 def test_fd_multipliers_match_the_decay_of_a_perturbation_with_contact_loss():
     """
+    Check that the FD multipliers match the decay of a perturbation, with contact loss.
+
     Upper branch at 2500 Hz, teeth apart ~40 % of the time, so the mesh force has a kink at
     each edge. A small perturbation, integrated by the kernel over 25 periods, decays at the
     FD multipliers' modulus. (The case with mesh_damping_in_backlash false is a limit: see
@@ -194,6 +203,8 @@ PD_CASE = {'mesh_damping_ratio': 0.02}
 
 def _mathieu_monodromy(values, fm):
     """
+    Return the monodromy matrix of the linear Mathieu-Hill equation, computed independently.
+
     Independent: the linear Mathieu-Hill equation of the DTE with the teeth in contact,
     δx'' = -(r1²/J1 + r2²/J2)(c δx' + k(t) δx), integrated by scipy's DOP853.
     """
@@ -260,6 +271,8 @@ def test_forcing_period_with_excitation():
 
 def test_wide_fd_multipliers_carry_the_saltation_of_a_jumping_force():
     """
+    Check that wide-step FD multipliers carry the saltation of a jumping force.
+
     mesh_damping_in_backlash false at 2500 Hz (teeth apart 40 % of the time): the damping
     force jumps by c·ẋ at each edge. At 8192 steps per period the fixed-step map is a fine
     staircase (pieces of ~1e-9 m, jumps of ~4e-6 m/s). An FD step of 1e3-3e3 default steps
@@ -310,6 +323,8 @@ def test_wide_fd_multipliers_carry_the_saltation_of_a_jumping_force():
 
 def _hill_monodromy(values, fm):
     """
+    Return the multipliers of the linear Hill equation, computed independently.
+
     Independent: the linear Hill equation M q'' + C q' + K(k(t)) q = 0 with the teeth in
     contact and the clutches engaged (linear_system's matrices, k(t) the kernel's Fourier
     stiffness), over one mesh period with scipy's DOP853.
@@ -334,6 +349,8 @@ NS_CASE = {'clutch_config': 'CB', 'clutch_stiffness': 1.5e5, 'mesh_damping_ratio
 
 def test_neimark_sacker_of_a_combination_resonance_in_cb():
     """
+    Check a Neimark-Sacker bifurcation of a combination resonance in CB.
+
     CB, a stiff clutch (1.5e5 N m/rad) and light damping, no excitation: a complex pair
     of the period-1 orbit leaves the unit circle at 4227.8 Hz (arg μ ≈ 31.5°) while the teeth
     stay in contact, so the linear Hill equation (scipy) confirms it independently.
@@ -364,6 +381,8 @@ def test_neimark_sacker_of_a_combination_resonance_in_cb():
 
 def test_driver_excited_branch_passes_both_folds_of_the_secondary_resonance():
     """
+    Check that the driver-excited branch passes both folds of the secondary resonance.
+
     NC, driver excitation (T = 50/fm), 1000-1300 Hz: up the lower branch, round the fold
     near 1153 Hz, back along the unstable middle branch, round the fold near 1022 Hz and up
     the upper branch to the bound. Checked against a settled Rig run (the sweep's kernel at
@@ -405,6 +424,8 @@ def test_driver_excited_branch_passes_both_folds_of_the_secondary_resonance():
 
 def test_multipliers_of_a_product_keep_their_dynamic_range():
     """
+    Check that the multipliers of a product keep their dynamic range.
+
     Periodic QR against eigvals where eigvals is accurate, and where it is not: 50 factors
     with multipliers 2.619 and -0.0191 each, so the product's are 8e20 and 1.1e-86 (their
     product is det(A)^50).
@@ -509,6 +530,8 @@ def _rrd_instances(path):
 
 def test_cli_rrd_logs_the_branch_with_stability_beside_a_sweep(tmp_path, capsys):
     """
+    Check that --rrd logs the branch with its stability beside a sweep.
+
     --rrd: read back with rerun's RrdReader. The stable and unstable points together are
     the CSV's rows, each special point of the JSON is there with its label, and so is every
     sweep point; the blueprint is in the file.
@@ -517,8 +540,8 @@ def test_cli_rrd_logs_the_branch_with_stability_beside_a_sweep(tmp_path, capsys)
     from rerun.chunk import RrdReader
     from gear_rig_sim.sweep.results import CSV_COLUMNS
     sweep = tmp_path / 'sweep.csv'
-    pts = [('up', f, 3e-7) for f in (2150.0, 2200.0, 2250.0)] + [('down', 2300.0, 9e-7),
-                                                                  ('down', 2200.0, 1e-6)]
+    pts = [('up', f, 3e-7) for f in (2150.0, 2200.0, 2250.0)] + [
+        ('down', 2300.0, 9e-7), ('down', 2200.0, 1e-6)]
     with open(sweep, 'w', newline='') as fh:
         w = _csv.DictWriter(fh, fieldnames=CSV_COLUMNS, restval='0')
         w.writeheader()

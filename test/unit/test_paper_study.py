@@ -1,6 +1,8 @@
 """
-paper_study: a reduced run writes every figure, the CSVs and a verdict page whose numbers
-come from those CSVs; the measures behind the verdicts on synthetic sweeps.
+paper_study: a reduced run, and the measures behind its verdicts.
+
+A reduced run writes every figure, the CSVs and a verdict page whose numbers come from those
+CSVs; the measures behind the verdicts are checked on synthetic sweeps.
 """
 import json
 import math
@@ -210,7 +212,7 @@ def test_the_nc_excitation_reading_is_the_inertia_ratio():
     (['--ratio'], 'argument --ratio: expected one argument'),
 ])
 def test_bad_arguments_and_unwritable_outputs_exit_2_with_one_line(tmp_path, capsys, extra,
-                                                                     named):
+                                                                   named):
     (tmp_path / 'a_file').write_text('x')
     extra = [a.format(tmp=tmp_path) for a in extra]
     args = TINY + (['--out', str(tmp_path / 'o')] if '--out' not in extra else []) + extra
@@ -334,8 +336,10 @@ def test_multiple_resonances_from_the_order_lines_on_hand_made_rows():
 
 def _direct_gaps(res, lo, hi, n=400):
     """
-    Frequencies of [lo, hi] where no two consecutive stable period-1 orbits of the branch
-    bracket f: the branch read directly, without the study's measures.
+    Return the gaps of the branch read directly, without the study's measures.
+
+    They are the frequencies f of [lo, hi] where no two consecutive stable period-1 orbits of
+    the branch bracket f.
     """
     col = res.column
     pairs = [(a, b) for a, b in zip(res.rows, res.rows[1:]) if a['branch'] == b['branch']
