@@ -9,11 +9,10 @@ static equilibrium at the first frequency. It is written as ``<case>_orbits.csv`
 orbit, ``orbits.output.write_csv``) and ``<case>_orbits.json`` (special points, stop reason,
 ``orbits.output.write_json``); ``--report-only`` reads both back, as it reads the sweep CSVs.
 
-With excitation the forcing period is 50 mesh periods and the branch does not yet pass the fold
-of the secondary resonance (docs/orbits.md, Limits): NC turns back to the start near 1150 Hz,
-CB reaches its fold near 1664 Hz and then creeps along the unstable side without moving in
-frequency. Such a branch is capped at :data:`EXCITED_MAX_POINTS` and judged only over the
-frequencies it covers.
+With excitation the forcing period is 50 mesh periods; the branch is traced by multiple
+shooting (one piece per mesh period, docs/orbits.md) through the folds of the secondary
+resonance, with the same point budget as without. A branch that stops before the end of the
+range (its stop reason says why) is judged only over the frequencies it covers.
 """
 from __future__ import annotations
 
@@ -27,7 +26,7 @@ from typing import Any, Callable
 from ..common.files import atomic_write
 from ..orbits import ContinuationSettings, continue_branch
 from ..orbits import output as orbit_output
-from ..orbits.continuation import ContinuationResult
+from ..orbits.branch import ContinuationResult
 from .cases import Case
 
 #: the cases whose branch the study traces: the Fig 3 and Fig 6 response diagrams (NC without,
@@ -36,9 +35,6 @@ ORBIT_CASES = ('NC_none', 'CB_driver', 'NC_driver', 'NC_load', 'CB_none')
 #: the response diagrams drawn from the branches: figure key -> (case, title)
 ORBIT_FIGURES = {'fig03_orbits': ('NC_none', 'Fig. 3 response diagram: NC, no excitation'),
                  'fig06_orbits': ('CB_driver', 'Fig. 6 response diagram: CB, driver excitation')}
-#: point budget of a branch with excitation (the CB branch stalls at its first fold, ~75 points
-#: in: the budget bounds the time spent there)
-EXCITED_MAX_POINTS = 150
 #: special points that can end a stable stretch of a branch
 ENDING_KINDS = ('fold', 'turning_point', 'branch_point', 'period_doubling', 'neimark_sacker')
 _INT_COLUMNS = ('branch', 'point', 'period_multiple', 'stable', 'newton_iterations')
@@ -46,9 +42,7 @@ _INT_COLUMNS = ('branch', 'point', 'period_multiple', 'stable', 'newton_iteratio
 
 def orbit_settings(values: dict, settings: dict) -> ContinuationSettings:
     """Return the continuation settings of one case over the study's sweep range."""
-    excited = values.get('excitation', 'none') != 'none'
-    return ContinuationSettings(start=float(settings['f_start']), stop=float(settings['f_stop']),
-                                max_points=EXCITED_MAX_POINTS if excited else 3000)
+    return ContinuationSettings(start=float(settings['f_start']), stop=float(settings['f_stop']))
 
 
 def _meta(res: ContinuationResult) -> dict:
