@@ -373,7 +373,8 @@ def make_orbit_figures(study: Study) -> dict[str, str]:
         rows = study.results.get(case, {}).get('rows') or None
         path = study.out / f'{key}.png'
         f = [r[res.column] for r in res.rows]
-        reach = f'branch {min(f):.0f}–{max(f):.0f} Hz, stop: {res.stop_reason}' if f else ''
-        orbit_output.plot(res, path, sweep_rows=rows, title=f'{title} ({reach})')
+        # the stop reason's text is on the page; the title keeps to what fits above the plot
+        reach = f' (branch {min(f):.0f}–{max(f):.0f} Hz)' if f else ''
+        orbit_output.plot(res, path, sweep_rows=rows, title=title + reach)
         out[key] = path.name
     return out
