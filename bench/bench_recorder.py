@@ -134,7 +134,7 @@ def bench_end_to_end(seconds: float, env: dict, keep: str | None = None,
     from rclpy.parameter_client import AsyncParameterClient
     from diagnostic_msgs.msg import DiagnosticArray
     from helpers import spin_until
-    from test_ros_run import installed_executable
+    from helpers import installed_executable
 
     domain = int(env.get('ROS_DOMAIN_ID', '98'))
     tmp = Path(tempfile.mkdtemp(prefix='bench_e2e_'))

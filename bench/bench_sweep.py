@@ -27,8 +27,8 @@ from gear_rig_sim.sweep.runner import SweepSpec, run_case, run_sweep  # noqa: E4
 
 
 def run_many(specs, jobs):
-    """Return the sweeps on the local process pool, as batch_sweep --case runs them."""
-    return run_tasks(run_case, list(specs), jobs=jobs)
+    """Return the sweeps' rows from the local process pool, as batch_sweep --case runs them."""
+    return [rows for rows, _side in run_tasks(run_case, list(specs), jobs=jobs)]
 
 
 TARGET_S = 15.0

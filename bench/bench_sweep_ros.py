@@ -83,7 +83,7 @@ def main(argv=None) -> int:
     subprocess.run([executable('batch_sweep'), '--f-start', str(spec.f_start), '--f-stop',
                     str(spec.f_stop), '--ratio', str(spec.ratio), '--settle-steps',
                     str(spec.settle_steps), '--average-steps', str(spec.average_steps),
-                    '--out', str(work / 'batch.csv')], env=env, check=True,
+                    '--no-analysis', '--out', str(work / 'batch.csv')], env=env, check=True,
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     batch = time.perf_counter() - t0
 
@@ -128,7 +128,8 @@ def ros_run(spec, n, offline, batch, work, env, r) -> bool:
              '-p', f'f_start:={spec.f_start}', '-p', f'f_stop:={spec.f_stop}',
              '-p', f'ratio:={spec.ratio}', '-p', f'settle_steps:={spec.settle_steps}',
              '-p', f'average_steps:={spec.average_steps}', '-p', f'output_dir:={work}',
-             '-p', f'output_name:=ros{r}'], env=env, stdout=sweep_log, stderr=subprocess.STDOUT)
+             '-p', f'output_name:=ros{r}', '-p', 'analysis:=false'],
+            env=env, stdout=sweep_log, stderr=subprocess.STDOUT)
         sweep_cpu = wait_cpu(sweep)
         ros_process = time.perf_counter() - t0
     finally:

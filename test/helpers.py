@@ -3,9 +3,14 @@ The one home of the helpers the ROS tests share (``from helpers import spin_unti
 
 * :func:`installed_executable`: what ``ros2 run gear_rig_sim <exe>`` runs;
 * :func:`run_executable`: run one to completion and return (exit code, stderr lines);
+* :func:`launch`, :func:`stop` and :class:`Processes`: the one way a test starts a process
+  that runs beside it (its own session, its output in a log file) and stops it again;
+  :func:`ros_args` writes a node's ``--ros-args``;
 * :func:`spin_until`: spin an executor until a condition holds (never a fixed sleep);
 * :class:`RigHarness`: a sim node and others on one executor, with a recording client.
 """
+import os
+import signal
 import subprocess
 import time
 from pathlib import Path
@@ -32,6 +37,75 @@ def run_executable(exe, args, env, timeout=60.0, cwd=None):
     done = subprocess.run([str(installed_executable(exe)), *args], env=env, cwd=cwd,
                           capture_output=True, text=True, timeout=timeout)
     return done.returncode, [line for line in done.stderr.splitlines() if line.strip()]
+
+
+def ros_args(params=None, remaps=()) -> list:
+    """Return ``--ros-args`` with a ``-r`` per remap and a ``-p name:=value`` per parameter."""
+    out = ['--ros-args']
+    for r in remaps:
+        out += ['-r', r]
+    for k, v in (params or {}).items():
+        if isinstance(v, list):
+            v = '[' + ','.join(f"'{x}'" for x in v) + ']'
+        elif isinstance(v, bool):
+            v = str(v).lower()
+        out += ['-p', f'{k}:={v}']
+    return out
+
+
+def launch(argv, env, log_path, **popen):
+    """
+    Start ``argv`` in its own session, stdout and stderr into ``log_path``.
+
+    The Popen carries ``log_path``; its own session lets :func:`stop` reach what it starts.
+    """
+    with open(log_path, 'w') as log:
+        proc = subprocess.Popen([str(a) for a in argv], env=env, stdout=log,
+                                stderr=subprocess.STDOUT, start_new_session=True, **popen)
+    proc.log_path = Path(log_path)
+    return proc
+
+
+def stop(proc, timeout=5.0, sig=signal.SIGINT):
+    """
+    Stop a launched process: ``sig``, then SIGKILL to its process group after ``timeout`` s.
+
+    Return its exit code.
+    """
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            pass
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)     # what it started, and itself if it hung
+    except (ProcessLookupError, PermissionError):
+        pass
+    return proc.wait()
+
+
+class Processes:
+    """The processes one test launched, each logging to ``<tmp_path>/<name>.log``."""
+
+    def __init__(self, env, tmp_path):
+        self.env, self.tmp, self.procs = env, Path(tmp_path), []
+
+    def start(self, argv, name, env=None):
+        """Launch ``argv``; return its Popen (with ``log_path``)."""
+        proc = launch(argv, self.env if env is None else env, self.tmp / f'{name}.log')
+        self.procs.append(proc)
+        return proc
+
+    def start_node(self, exe, params=None, name=None, remaps=(), args=()):
+        """Launch the installed ``exe`` as ``ros2 run`` would, with ``--ros-args``."""
+        argv = [installed_executable(exe), *args] + ros_args(params, remaps)
+        return self.start(argv, name or exe)
+
+    def close(self):
+        """Stop every process still running, the last started first."""
+        for proc in reversed(self.procs):
+            stop(proc)
 
 
 def spin_until(executor, predicate, timeout):

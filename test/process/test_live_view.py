@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from helpers import REPO, installed_executable, spin_until
+from helpers import REPO, installed_executable, launch, spin_until
 
 from gear_rig_sim.common import interface as ifc
 
@@ -31,10 +31,8 @@ class Proc:
     """A child process in its own process group, its output in a log file."""
 
     def __init__(self, argv, env, log_path):
-        self.log_path = Path(log_path)
-        with open(self.log_path, 'w') as log:
-            self.p = subprocess.Popen([str(a) for a in argv], env=env, stdout=log,
-                                      stderr=subprocess.STDOUT, start_new_session=True)
+        self.p = launch(argv, env, log_path)
+        self.log_path = self.p.log_path
 
     def log(self) -> str:
         return self.log_path.read_text(errors='replace')

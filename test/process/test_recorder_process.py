@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from helpers import installed_executable, spin_until
+from helpers import installed_executable, launch, spin_until
 from recording import (ALL_SIM_TOPICS, RIG, TICKS, TIMEOUT, make_recorder, raw_messages,
                        read_with_rosbags)
 
@@ -82,8 +82,7 @@ def start_recorder(ros_env, out, log_path, *params):
             '-p', 'diagnostics_period:=0.1', '-p', 'discovery_period:=0.1']
     for p in params:
         args += ['-p', p]
-    log = open(log_path, 'w')
-    return subprocess.Popen(args, env=ros_env, stdout=log, stderr=subprocess.STDOUT)
+    return launch(args, ros_env, log_path)
 
 
 @pytest.fixture

@@ -4,7 +4,7 @@ import subprocess
 
 import pytest
 
-from helpers import installed_executable, spin_until
+from helpers import installed_executable, launch, spin_until
 
 NODE_NAME = 'rig_under_test'
 TIMEOUT = 10.0
@@ -16,11 +16,8 @@ def test_parameter_override_is_visible_to_another_process(rclpy_context, ros_env
     from rclpy.parameter_client import AsyncParameterClient
 
     log_path = tmp_path / 'sim_node.log'
-    with open(log_path, 'w') as log:
-        process = subprocess.Popen(
-            [str(installed_executable('sim_node')), '--ros-args',
-             '-r', f'__node:={NODE_NAME}', '-p', 'mesh_frequency:=1234.5'],
-            env=ros_env, stdout=log, stderr=subprocess.STDOUT)
+    process = launch([installed_executable('sim_node'), '--ros-args', '-r', f'__node:={NODE_NAME}',
+                      '-p', 'mesh_frequency:=1234.5'], ros_env, log_path)
 
     def output():
         return log_path.read_text()

@@ -1,12 +1,11 @@
 """The installed sim_node in its own process, found and started the way `ros2 run` does."""
 import signal
-import subprocess
 
 import numpy as np
 import pytest
 import yaml
 
-from helpers import installed_executable, spin_until
+from helpers import installed_executable, launch, spin_until
 
 from gear_rig_sim.common import interface as ifc
 
@@ -14,11 +13,9 @@ TIMEOUT = 15.0
 
 
 def start(args, env, tmp_path, name='rig_proc'):
-    log = open(tmp_path / f'{name}.log', 'w')
-    proc = subprocess.Popen([str(installed_executable('sim_node')), '--ros-args',
-                             '-r', f'__node:={name}'] + args,
-                            env=env, stdout=log, stderr=subprocess.STDOUT)
-    return proc, tmp_path / f'{name}.log'
+    proc = launch([installed_executable('sim_node'), '--ros-args', '-r', f'__node:={name}',
+                   *args], env, tmp_path / f'{name}.log')
+    return proc, proc.log_path
 
 
 @pytest.fixture

@@ -1,12 +1,11 @@
 """The installed sweep_node in its own process, beside the sim, as `ros2 run` starts them."""
 import json
 import signal
-import subprocess
 import time
 
 import pytest
 
-from helpers import installed_executable, spin_until
+from helpers import Processes, spin_until
 
 from gear_rig_sim.sweep.grid import frequency_grid
 from gear_rig_sim.sweep.results import read_csv, write_csv
@@ -22,44 +21,6 @@ def spec(values=None, **sweep):
     return SweepSpec(values=dict(values or {}), **{**NC, **sweep})
 
 
-def ros_args(params: dict, remaps=()) -> list:
-    out = ['--ros-args']
-    for r in remaps:
-        out += ['-r', r]
-    for k, v in params.items():
-        if isinstance(v, list):
-            v = '[' + ','.join(f"'{x}'" for x in v) + ']'
-        elif isinstance(v, bool):
-            v = str(v).lower()
-        out += ['-p', f'{k}:={v}']
-    return out
-
-
-class Processes:
-    def __init__(self, env, tmp_path):
-        self.env, self.tmp, self.procs = env, tmp_path, []
-
-    def start(self, exe, params, name, remaps=()):
-        log = open(self.tmp / f'{name}.log', 'w')
-        p = subprocess.Popen([str(installed_executable(exe))] + ros_args(params, remaps),
-                             env=self.env,
-                             stdout=log, stderr=subprocess.STDOUT)
-        p.log_path = self.tmp / f'{name}.log'
-        self.procs.append((p, log))
-        return p
-
-    def close(self):
-        for p, log in self.procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-                try:
-                    p.wait(5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
-            log.close()
-
-
 @pytest.fixture
 def procs(ros_env, tmp_path):
     p = Processes(ros_env, tmp_path)
@@ -68,7 +29,7 @@ def procs(ros_env, tmp_path):
 
 
 def test_bad_parameters_exit_2_naming_the_parameter(procs):
-    p = procs.start('sweep_node', {'f_start': 5000.0, 'f_stop': 1000.0}, 'bad')
+    p = procs.start_node('sweep_node', {'f_start': 5000.0, 'f_stop': 1000.0}, 'bad')
     assert p.wait(TIMEOUT) == 2
     assert 'f_start' in p.log_path.read_text()
 
@@ -77,7 +38,7 @@ def test_an_idle_node_kept_up_exits_0_on_sigint(procs, rclpy_context):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from std_srvs.srv import Trigger
-    p = procs.start('sweep_node', {'autostart': False, 'exit_when_done': False}, 'idle')
+    p = procs.start_node('sweep_node', {'autostart': False, 'exit_when_done': False}, 'idle')
     # up when its ~/start service is on the graph
     watcher = rclpy.create_node('idle_watcher', context=rclpy_context)
     ex = SingleThreadedExecutor(context=rclpy_context)
@@ -115,13 +76,11 @@ def test_three_processes_sim_sweep_and_client(rclpy_context, procs, tmp_path):
     try:
         # the sim playing in real time, as a user leaves it: the sweep pauses it, drops the
         # batches still in flight, and lets it play on afterwards
-        procs.start('sim_node', {'clutch_config': 'CB'}, 'sim')
-        sweep = procs.start('sweep_node', {'analysis': False,
-                                           **grid, 'sim_node': '/sim_node', 'excitation': 'driver',
-                                           'sim_parameters': ['excitation_amplitude=4e-05'],
-                                           'output_dir': str(tmp_path),
-                                           'output_name': 'ros', 'autostart': False},
-                            'sweep', remaps=['__ns:=/rig'])
+        procs.start_node('sim_node', {'clutch_config': 'CB'}, 'sim')
+        params = {'analysis': False, **grid, 'sim_node': '/sim_node', 'excitation': 'driver',
+                  'sim_parameters': ['excitation_amplitude=4e-05'],
+                  'output_dir': str(tmp_path), 'output_name': 'ros', 'autostart': False}
+        sweep = procs.start_node('sweep_node', params, 'sweep', remaps=['__ns:=/rig'])
         # start it through its service once this process hears its result topics
         from std_srvs.srv import Trigger
         start = client.create_client(Trigger, '/rig/sweep_node/start')
@@ -151,9 +110,9 @@ def test_three_processes_sim_sweep_and_client(rclpy_context, procs, tmp_path):
 def test_a_signal_keeps_the_completed_points(procs, tmp_path, sig):
     grid = dict(f_start=2000.0, f_stop=3200.0, ratio=1.001, direction='up', settle_steps=20000,
                 average_steps=5000)
-    procs.start('sim_node', {'paused': True}, 'sim')
-    sweep = procs.start('sweep_node', {**grid, 'output_dir': str(tmp_path), 'analysis': False},
-                        'sweep')
+    procs.start_node('sim_node', {'paused': True}, 'sim')
+    sweep = procs.start_node('sweep_node',
+                             {**grid, 'output_dir': str(tmp_path), 'analysis': False}, 'sweep')
     csv_path = tmp_path / 'sweep.csv'
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and sweep.poll() is None:

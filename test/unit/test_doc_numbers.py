@@ -18,9 +18,9 @@ DOCS = REPO / 'docs'
 
 def test_the_sweep_docs_example_line_is_what_the_cb_driver_sweep_logs():
     """
-    Docs/sweep.md quotes point 12 of the config/sweep_cb_driver.yaml sweep.
+    Check the point of the config/sweep_cb_driver.yaml sweep that docs/sweep.md quotes.
 
-    Sweep_node's results are batch_sweep's bit for bit, so the first 13 up points give it.
+    The sweep_node's results are batch_sweep's bit for bit, so the first 13 up points give it.
     """
     line = re.search(r'point (\d+)/(\d+) +up +([\d.]+) Hz +ODTE ([\d.e+-]+) m +\(([\d.]+) %\)',
                      (DOCS / 'sweep.md').read_text())
@@ -37,7 +37,7 @@ def test_the_sweep_docs_example_line_is_what_the_cb_driver_sweep_logs():
 @pytest.mark.slow
 def test_the_model_docs_theta1_drift_in_the_nc_driver_sweep():
     """
-    Docs/model.md.
+    Check the drift of theta1 that docs/model.md quotes.
 
     In a full NC sweep with driver excitation theta1 (the window mean, gear1_displacement_rad)
     reaches the quoted angle.
