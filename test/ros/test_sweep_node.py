@@ -306,15 +306,18 @@ def test_the_running_parameter_starts_and_stops_a_sweep(rig, tmp_path, nc_refere
     assert read_csv(tmp_path / 'sweep.csv') == nc_reference[:len(node.rows)]
 
 
+@pytest.mark.slow
 def test_live_mode_on_a_playing_sim_agrees_with_the_offline_sweep(rig, tmp_path, nc_reference):
     """
     Live.
 
-    The sim plays (here at 5x real time) and each point is measured from the first tick at its
+    The sim plays (here at 2x real time) and each point is measured from the first tick at its
     speed. The ticks the sim runs at the old speed while the change travels make the difference;
     the issue's bar is ODTE within 1 % at >= 95 % of points and the jumps within one grid step.
     """
-    h = rig(sim={'paused': False, 'real_time_factor': 5.0})
+    # 2x real time: fast enough for a short test, slow enough that the batches of a playing
+    # sim never outrun the sweep's subscription while a CI machine does other work
+    h = rig(sim={'paused': False, 'real_time_factor': 2.0})
     # a sim that plays runs on the wall clock: on a loaded machine it falls behind real time
     node = run_in_process(h, tmp_path, timeout=4 * TIMEOUT, mode='live')
     assert node.outcome == 'done', node.error
@@ -339,7 +342,9 @@ def test_live_mode_on_a_playing_sim_agrees_with_the_offline_sweep(rig, tmp_path,
 
 
 def test_live_mode_needs_whole_ticks(rig, tmp_path):
-    h = rig(sim={'paused': False, 'real_time_factor': 5.0})
+    # 2x real time: fast enough for a short test, slow enough that the batches of a playing
+    # sim never outrun the sweep's subscription while a CI machine does other work
+    h = rig(sim={'paused': False, 'real_time_factor': 2.0})
     node = run_in_process(h, tmp_path, mode='live', settle_steps=20500)
     assert node.outcome == 'failed'
     assert 'settle_steps = 20500 is not a whole number of the sim' in node.error
@@ -377,6 +382,7 @@ def test_another_client_changing_the_sim_mid_sweep_is_caught(rig, tmp_path):
     assert node.outcome == 'failed' and 'another client changed the sim' in node.error
 
 
+@pytest.mark.slow
 def test_a_vanished_sim_and_a_point_timeout_name_the_point(rig, tmp_path):
     from gear_rig_sim.nodes.sweep_node import SweepNode
     h = rig()

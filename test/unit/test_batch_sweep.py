@@ -116,6 +116,7 @@ def test_unknown_option_exits_2(tmp_path, capsys):
     assert os.listdir(tmp_path) == []
 
 
+@pytest.mark.slow
 def test_cases_run_in_parallel_and_each_equals_its_serial_run(tmp_path):
     out = tmp_path / 'study.csv'
     rc = main(TINY + ['--case', 'nc:clutch_config=NC',

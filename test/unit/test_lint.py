@@ -14,6 +14,7 @@ from helpers import REPO
 PATHS = [str(REPO / p) for p in ('gear_rig_sim', 'test', 'bench', 'tools', 'launch', 'setup.py')]
 
 
+@pytest.mark.slow
 @pytest.mark.flake8
 @pytest.mark.linter
 def test_flake8():
@@ -22,6 +23,7 @@ def test_flake8():
     assert rc == 0, f'{len(errors)} code style errors:\n' + '\n'.join(errors)
 
 
+@pytest.mark.slow
 @pytest.mark.linter
 @pytest.mark.pep257
 def test_pep257():

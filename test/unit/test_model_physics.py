@@ -83,6 +83,7 @@ def _linear_nc_response(values, f):
     return v['excitation_amplitude'] * w * w / math.hypot(wn2 - w * w, ce * w)
 
 
+@pytest.mark.slow
 def test_linear_forced_response_matches_analytic_frf_and_peak():
     # excitation order = teeth puts the excitation at the mesh frequency
     values = dict(LINEAR, excitation='driver', excitation_order=50, mesh_damping_ratio=0.05)

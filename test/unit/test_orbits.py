@@ -104,6 +104,7 @@ def test_odte_is_eq8_at_the_sweep_dt():
 
 # --- folds against the sweep's jumps ---
 
+@pytest.mark.slow
 def test_folds_lie_in_the_jump_intervals_of_the_default_sweep(nc_branch):
     """
     Check that the folds lie in the jump intervals of the default sweep.
@@ -379,6 +380,7 @@ def test_neimark_sacker_of_a_combination_resonance_in_cb():
 
 # --- excitation: multiple shooting through the folds ---
 
+@pytest.mark.slow
 def test_driver_excited_branch_passes_both_folds_of_the_secondary_resonance():
     """
     Check that the driver-excited branch passes both folds of the secondary resonance.
@@ -528,6 +530,7 @@ def _rrd_instances(path):
     return out
 
 
+@pytest.mark.slow
 def test_cli_rrd_logs_the_branch_with_stability_beside_a_sweep(tmp_path, capsys):
     """
     Check that --rrd logs the branch with its stability beside a sweep.

@@ -46,6 +46,7 @@ def png_size(path):
     return struct.unpack('>II', head[16:24])
 
 
+@pytest.mark.slow
 def test_every_figure_is_a_real_png(study):
     import matplotlib.image as mpimg
     out, _ = study
@@ -61,6 +62,7 @@ def test_every_figure_is_a_real_png(study):
         assert float(np.std(img[..., :3])) > 0.05, f'{key} is blank'
 
 
+@pytest.mark.slow
 def test_every_case_has_a_csv_or_a_stated_refusal(study):
     out, _ = study
     results = json.loads((out / 'results.json').read_text())
@@ -86,6 +88,7 @@ def section(doc, cid):
     return m.group(0)
 
 
+@pytest.mark.slow
 def test_page_numbers_are_recomputed_from_the_csvs(study):
     out, doc_copy = study
     doc = (out / DOC_NAME).read_text()
@@ -119,6 +122,7 @@ def test_page_numbers_are_recomputed_from_the_csvs(study):
     assert f'back-side contact at {n_bs}/{len(bs)} (' in section(doc, 'C28')
 
 
+@pytest.mark.slow
 def test_report_only_rebuilds_the_same_page_from_the_csvs(study, tmp_path):
     out, _ = study
     before = (out / DOC_NAME).read_text()
@@ -229,6 +233,7 @@ def test_report_only_of_a_folder_without_a_valid_results_json_exits_2(tmp_path, 
     assert err.count('\n') == 1 and 'results.json is not JSON' in err
 
 
+@pytest.mark.slow
 def test_a_result_that_cannot_be_written_after_the_run_exits_1_with_one_line(
         study, tmp_path, capsys, monkeypatch):
     import errno
@@ -248,6 +253,7 @@ def test_a_result_that_cannot_be_written_after_the_run_exits_1_with_one_line(
 
 # ------------------------------------------------ the response analysis and the orbits
 
+@pytest.mark.slow
 def test_the_csvs_carry_the_analysis_columns_and_a_side_file(study):
     from gear_rig_sim.response.sidefile import read_side_file
     from gear_rig_sim.sweep.results import CSV_COLUMNS_WITH_ANALYSIS
@@ -271,6 +277,7 @@ def test_the_csvs_carry_the_analysis_columns_and_a_side_file(study):
         sum(r['direction'] == 'up' for r in rows)
 
 
+@pytest.mark.slow
 def test_the_orbit_figures_are_real_pngs(study):
     import matplotlib.image as mpimg
     from gear_rig_sim.study.orbit_cases import ORBIT_FIGURES
@@ -349,6 +356,7 @@ def _direct_gaps(res, lo, hi, n=400):
             if not any(min(a[col], b[col]) <= x <= max(a[col], b[col]) for a, b in pairs)]
 
 
+@pytest.mark.slow
 def test_the_orbit_verdict_finds_the_nc_folds(tmp_path):
     from gear_rig_sim.orbits import continue_branch
     from gear_rig_sim.study.orbit_cases import (folds, orbit_settings, read_orbits, run_orbits,
