@@ -209,19 +209,20 @@ def _run(args, out, jobs, cluster, settings, cases, figs, status, timing, comman
             status, timing = run_cases(cases, settings, out, jobs,
                                        lambda msg: err.write(f'{PROG}: {msg}\n'),
                                        cluster=cluster, progress_stream=err)
+            t_orb = time.monotonic()
+            status['__orbits__'] = run_orbits(cases, settings, out,
+                                              lambda msg: err.write(f'{PROG}: {msg}\n'),
+                                              jobs=jobs, cluster=cluster, progress_stream=err)
+            timing['orbits_wall_s'] = time.monotonic() - t_orb
         except Interrupted as exc:
             n = sum(r is not None for r in exc.results)
-            err.write(f'\n{PROG}: interrupted; the CSVs of the {n} cases that finished are in '
+            err.write(f'\n{PROG}: interrupted; the files of the {n} tasks that finished are in '
                       f'{out}, no page written\n')
             return 130
         except ClusterLost as exc:
-            err.write(f'{PROG}: error: cluster: {exc}; the CSVs of the cases that finished are '
+            err.write(f'{PROG}: error: cluster: {exc}; the files of the tasks that finished are '
                       f'in {out}, no page written\n')
             return EXIT_CLUSTER_LOST
-        t_orb = time.monotonic()
-        status['__orbits__'] = run_orbits(cases, settings, out,
-                                          lambda msg: err.write(f'{PROG}: {msg}\n'))
-        timing['orbits_wall_s'] = time.monotonic() - t_orb
 
     orbit_status = status.pop('__orbits__', {})
     study = Study(cases, settings, out)

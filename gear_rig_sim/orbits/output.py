@@ -1,5 +1,6 @@
 """
-Writing a continuation's result: the per-orbit CSV, the special-points JSON and the diagram.
+A continuation's result on disk: the per-orbit CSV and the special-points JSON, written and
+read back, and the diagram.
 
 Nothing here computes orbits; :func:`continuation.continue_branch` returns what these write, so
 a Dask task can return the result and let the caller decide where it goes.
@@ -20,6 +21,12 @@ from .branch import ContinuationResult
 STAT_COLUMNS = ('odte_m', 'dte_rms_m', 'dte_mean_m', 'dte_min_m', 'dte_max_m',
                 'separation_fraction', 'backside_contact_fraction',
                 'clutch_in_disengaged_fraction', 'clutch_out_disengaged_fraction')
+
+
+#: CSV columns that hold counts and flags (read back as ints; everything else is a float)
+INT_COLUMNS = ('branch', 'point', 'period_multiple', 'stable', 'newton_iterations')
+#: what the JSON carries of the result itself, so that :func:`read_result` can rebuild it
+RESULT_KEYS = ('parameter', 'column', 'multiplier_count', 'free_rotation')
 
 
 def csv_columns(result: ContinuationResult, state_names: Sequence[str]) -> list[str]:
@@ -70,7 +77,8 @@ def _jsonable(v):
 
 
 def summary(result: ContinuationResult, extra_inputs: dict | None = None) -> dict:
-    return _jsonable({'special_points': result.special_points,
+    return _jsonable({**{k: getattr(result, k) for k in RESULT_KEYS},
+                      'special_points': result.special_points,
                       'stop_reason': result.stop_reason,
                       'branches': result.branches,
                       'fault': result.fault,
@@ -82,6 +90,18 @@ def write_json(result: ContinuationResult, path, extra_inputs: dict | None = Non
     with open(path, 'w') as fh:
         json.dump(summary(result, extra_inputs), fh, indent=2)
         fh.write('\n')
+
+
+def read_result(csv_path, json_path) -> ContinuationResult:
+    """Read a result back from its CSV and JSON (numbers as floats, counts and flags as ints)."""
+    with open(csv_path, newline='') as fh:
+        rows = [{k: (int(v) if k in INT_COLUMNS else float(v)) for k, v in r.items()}
+                for r in csv.DictReader(fh)]
+    js = json.loads(Path(json_path).read_text())
+    return ContinuationResult(rows=rows, special_points=js['special_points'],
+                              stop_reason=js['stop_reason'], branches=js['branches'],
+                              fault=js.get('fault'), inputs=js['inputs'],
+                              **{k: js[k] for k in RESULT_KEYS})
 
 
 def branch_series(rows: Iterable[dict], column: str | None = None, branch: int | None = None):

@@ -6,8 +6,9 @@ orbit verdicts take their measures from a branch.
 
 A branch is ``orbits.continue_branch`` over the sweep's frequency range, from the case's
 static equilibrium at the first frequency. It is written as ``<case>_orbits.csv`` (one row per
-orbit, ``orbits.output.write_csv``) and ``<case>_orbits.json`` (special points, stop reason,
-``orbits.output.write_json``); ``--report-only`` reads both back, as it reads the sweep CSVs.
+orbit) and ``<case>_orbits.json`` (special points, stop reason) by ``orbits.output``, which
+reads them back for ``--report-only``, as the sweep CSVs are read. The branches run as tasks
+of ``scale.run_tasks`` after the sweeps, on the same processes or Dask cluster.
 
 With excitation the forcing period is 50 mesh periods; the branch is traced by multiple
 shooting (one piece per mesh period, docs/orbits.md) through the folds of the secondary
@@ -16,17 +17,16 @@ range (its stop reason says why) is judged only over the frequencies it covers.
 """
 from __future__ import annotations
 
-import csv
-import json
 import math
-import time
 from pathlib import Path
 from typing import Any, Callable
 
 from ..common.files import atomic_write
-from ..orbits import ContinuationSettings, continue_branch
+from ..orbits import ContinuationSettings
 from ..orbits import output as orbit_output
 from ..orbits.branch import ContinuationResult
+from ..orbits.continuation import run_branch
+from ..scale.backend import Cluster, TaskError, run_tasks
 from .cases import Case
 
 #: the cases whose branch the study traces: the Fig 3 and Fig 6 response diagrams (NC without,
@@ -40,57 +40,53 @@ ENDING_KINDS = ('fold', 'turning_point', 'branch_point', 'period_doubling', 'nei
 _INT_COLUMNS = ('branch', 'point', 'period_multiple', 'stable', 'newton_iterations')
 
 
-def orbit_settings(values: dict, settings: dict) -> ContinuationSettings:
-    """Return the continuation settings of one case over the study's sweep range."""
+def orbit_settings(settings: dict) -> ContinuationSettings:
+    """Return the continuation settings of a branch over the study's sweep range."""
     return ContinuationSettings(start=float(settings['f_start']), stop=float(settings['f_stop']))
 
 
-def _meta(res: ContinuationResult) -> dict:
-    return {'parameter': res.parameter, 'column': res.column,
-            'multiplier_count': res.multiplier_count, 'free_rotation': res.free_rotation}
-
-
-def run_orbits(cases: list[Case], settings: dict, out: Path,
-               log: Callable[[str], None]) -> dict:
+def run_orbits(cases: list[Case], settings: dict, out: Path, log: Callable[[str], None],
+               jobs: int | None = None, cluster: Cluster | None = None,
+               progress_stream=None) -> dict:
     """
     Trace the branch of every case of ORBIT_CASES among ``cases`` and write its CSV and JSON.
 
-    Return the status by case (``ok`` with the file names, or the error).
+    The branches are tasks of ``scale.run_tasks``, as the sweeps are: on ``jobs`` processes or
+    on ``cluster``. Return the status by case (``ok`` with the file names, or the error: a
+    branch that cannot start is a result, not a crash).
     """
-    status: dict[str, dict] = {}
     todo = [c for c in cases if c.name in ORBIT_CASES]
-    if todo:
-        log(f'{len(todo)} continuation branches ({", ".join(c.name for c in todo)})')
-    for c in todo:
-        t0 = time.monotonic()
-        try:
-            res = continue_branch(dict(c.values), orbit_settings(c.values, settings))
-        except Exception as exc:            # a branch that cannot start is a result, not a crash
-            status[c.name] = {'status': 'error', 'reason': f'{type(exc).__name__}: {exc}'}
-            continue
-        csv_path, json_path = out / f'{c.name}_orbits.csv', out / f'{c.name}_orbits.json'
-        atomic_write(csv_path, lambda p, res=res: orbit_output.write_csv(res, p))
-        atomic_write(json_path, lambda p, res=res: orbit_output.write_json(res, p, _meta(res)))
-        status[c.name] = {'status': 'fault' if res.fault else 'ok', 'csv': csv_path.name,
-                          'json': json_path.name, 'rows': len(res.rows),
-                          'stop_reason': res.stop_reason,
-                          'wall_s': round(time.monotonic() - t0, 2)}
+    if not todo:
+        return {}
+    log(f'{len(todo)} continuation branches ({", ".join(c.name for c in todo)})')
+    cont = orbit_settings(settings)
+    status: dict[str, dict] = {}
+
+    def on_done(i: int, res) -> None:
+        name = todo[i].name
+        if isinstance(res, TaskError):
+            status[name] = {'status': 'error', 'reason': f'{res.kind}: {res.reason}'}
+            return
+        csv_path, json_path = out / f'{name}_orbits.csv', out / f'{name}_orbits.json'
+        atomic_write(csv_path, lambda p: orbit_output.write_csv(res, p))
+        atomic_write(json_path, lambda p: orbit_output.write_json(res, p))
+        status[name] = {'status': 'fault' if res.fault else 'ok', 'csv': csv_path.name,
+                        'json': json_path.name, 'rows': len(res.rows),
+                        'stop_reason': res.stop_reason}
+
+    stats: list = []
+    run_tasks(run_branch, [(dict(c.values), cont) for c in todo], cluster=cluster, jobs=jobs,
+              weights=[cont.max_points] * len(todo), on_done=on_done, log=log,
+              progress_stream=progress_stream, label='orbits', stats=stats)
+    for s in stats:
+        if 'csv' in status.get(todo[s.index].name, {}):
+            status[todo[s.index].name]['wall_s'] = round(s.seconds, 2)
     return status
 
 
 def read_orbits(out: Path, st: dict) -> ContinuationResult:
-    """Read a branch back from its CSV and JSON (numbers as floats, counts and flags as ints)."""
-    rows = []
-    with open(out / st['csv'], newline='') as fh:
-        for r in csv.DictReader(fh):
-            rows.append({k: (int(v) if k in _INT_COLUMNS else float(v)) for k, v in r.items()})
-    js = json.loads((out / st['json']).read_text())
-    inp = js['inputs']
-    return ContinuationResult(
-        parameter=inp['parameter'], column=inp['column'], rows=rows,
-        special_points=js['special_points'], stop_reason=js['stop_reason'],
-        branches=js['branches'], multiplier_count=inp['multiplier_count'],
-        free_rotation=inp['free_rotation'], fault=js.get('fault'), inputs=inp)
+    """Read a case's branch back from the files its status names."""
+    return orbit_output.read_result(out / st['csv'], out / st['json'])
 
 
 # ------------------------------------------------------------------------ measures of a branch

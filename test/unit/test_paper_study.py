@@ -366,7 +366,7 @@ def test_the_orbit_verdict_finds_the_nc_folds(tmp_path):
     st = run_orbits([case], settings, tmp_path, lambda m: None)['NC_none']
     assert st['status'] == 'ok'
     res = read_orbits(tmp_path, st)
-    direct = continue_branch(dict(case.values), orbit_settings(case.values, settings))
+    direct = continue_branch(dict(case.values), orbit_settings(settings))
     assert folds(res) == pytest.approx(sorted(
         sp['mesh_frequency_hz'] for sp in direct.special_points if sp['kind'] == 'fold'),
         rel=1e-9)
