@@ -1,6 +1,7 @@
 """
-A continuation's result on disk: the per-orbit CSV and the special-points JSON, written and
-read back, and the diagram.
+A continuation's result on disk: the per-orbit CSV, the special-points JSON, the diagram.
+
+The CSV and the JSON are written and read back here.
 
 Nothing here computes orbits; :func:`continuation.continue_branch` returns what these write, so
 a Dask task can return the result and let the caller decide where it goes.
