@@ -39,7 +39,7 @@ from ..common.files import atomic_write, atomic_write_text, check_writable, os_e
 from ..sweep.grid import DIRECTIONS
 from ..response.figures import write_figures
 from ..response.point import AnalysisSettings, class_counts
-from ..response.sidefile import read_side_file, write_side_file
+from ..response.sidefile import read_side_file, side_file_path, write_side_file
 from ..sweep.results import columns, summary_text, write_csv
 from ..sweep.runner import SweepInterrupted, SweepSpec, run_case, run_sweep
 from ..scale.backend import (EXIT_CLUSTER_LOST, EXIT_TASK_FAILED, ClusterLost, Interrupted,
@@ -291,7 +291,7 @@ class _Job:
 
     @property
     def side_path(self) -> Path:
-        return self.csv_path.with_name(self.csv_path.stem + '_spectra.npz')
+        return side_file_path(self.csv_path)
 
     def figure_path(self, kind: str) -> Path:
         return self.csv_path.with_name(f'{self.csv_path.stem}_{kind}.png')

@@ -30,6 +30,7 @@ import numpy as np
 from ..bag.layout import BagError, mcap_files
 from ..common import interface as ifc
 from ..common.cdr import float64_multiarray_values, joint_state_fields
+from ..response.sidefile import side_file_path
 from ..viz.rerun_map import (APP_ID, RigMap, Streams, blueprint, odte_row, parameter_changes,
                              stride_for)
 from ..viz.spectra_map import (SpectraError, SpectraMap, load_spectra, point_times,
@@ -250,8 +251,7 @@ def spectra_file(ns) -> Path | None:
     if ns.spectra:
         return Path(ns.spectra)
     if ns.sweep_csv:
-        csv_path = Path(ns.sweep_csv)
-        default = csv_path.with_name(csv_path.stem + '_spectra.npz')
+        default = side_file_path(ns.sweep_csv)
         if default.exists():
             return default
     return None

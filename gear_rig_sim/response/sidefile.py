@@ -26,6 +26,12 @@ import numpy as np
 FORMAT_VERSION = 1
 
 
+def side_file_path(csv_path) -> Path:
+    """Return the side file of a sweep CSV: ``<stem>_spectra.npz`` beside it."""
+    csv_path = Path(csv_path)
+    return csv_path.with_name(csv_path.stem + '_spectra.npz')
+
+
 def _pad(arrays, dtype) -> tuple[np.ndarray, np.ndarray]:
     n = np.array([len(a) for a in arrays], dtype=np.int64)
     out = np.full((len(arrays), int(n.max()) if len(n) and n.max() > 0 else 0), np.nan,

@@ -17,7 +17,7 @@ from typing import Callable
 from ..common.files import atomic_write
 from ..model.params import ParameterError, model_defaults
 from ..response.point import AnalysisSettings
-from ..response.sidefile import write_side_file
+from ..response.sidefile import side_file_path, write_side_file
 from ..sweep.grid import sweep_plan
 from ..sweep.results import CSV_COLUMNS_WITH_ANALYSIS, read_csv, write_csv
 from ..scale.backend import Cluster, TaskError, run_tasks
@@ -104,7 +104,7 @@ def run_cases(cases: list[Case], settings: dict, out: Path, jobs: int | None,
         status[c.name] = {'status': 'fault' if faults else 'ok', 'csv': path.name,
                           'reason': faults[0] if faults else ''}
         if side is not None:
-            status[c.name]['side'] = _write_side(out / f'{c.name}_spectra.npz', rows, side,
+            status[c.name]['side'] = _write_side(side_file_path(path), rows, side,
                                                  specs[i])
 
     t0 = time.monotonic()

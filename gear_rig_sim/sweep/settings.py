@@ -16,6 +16,7 @@ from typing import Any, Mapping
 from ..model.params import (BY_NAME as SIM_PARAMETERS, CLUTCH_CONFIGS, EXCITATIONS, Param,
                             ParameterError, check_values, parse_assignment)
 from ..response.point import AnalysisSettings
+from ..response.sidefile import side_file_path
 from .grid import DIRECTIONS, PAPER, check_windows, sweep_plan
 from .ticks import MAX_TICK_STEPS
 
@@ -128,7 +129,7 @@ class SweepConfig:
     @property
     def side_path(self) -> Path:
         """Return the analysis side file, named as batch_sweep names it beside its CSV."""
-        return Path(self.output_dir) / f'{self.output_name}_spectra.npz'
+        return side_file_path(self.csv_path)
 
     def plan(self, teeth: int) -> list[tuple[str, float]]:
         """
