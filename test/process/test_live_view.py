@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from helpers import REPO, installed_executable, launch, spin_until
+from helpers import REPO, installed_executable, launch, spin_until, stop
 
 from gear_rig_sim.common import interface as ifc
 
@@ -49,14 +49,7 @@ class Proc:
             return None
 
     def kill_group(self):
-        try:
-            os.killpg(self.p.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
-        try:
-            self.p.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            pass
+        stop(self.p, timeout=0, sig=signal.SIGKILL)
 
 
 @pytest.fixture
