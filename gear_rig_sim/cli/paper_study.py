@@ -226,8 +226,15 @@ def _run(args, out, jobs, cluster, settings, cases, figs, status, timing, comman
 
     orbit_status = status.pop('__orbits__', {})
     study = Study(cases, settings, out)
-    study.load(status)
-    study.load_orbits(orbit_status)
+    try:
+        study.load(status)
+        study.load_orbits(orbit_status)
+    except (OSError, ValueError, KeyError) as exc:
+        # a folder whose files another version wrote, or that lost one: name it, write nothing
+        err.write(f"{PROG}: error: {'report-only: ' if args.report_only else ''}"
+                  f'cannot read the run in {out}: '
+                  f'{" ".join(str(exc).split())}\n')
+        return 2 if args.report_only else 1
     claims = study.evaluate()
     pngs = make_figures(study, figs)
     orbit_pngs = make_orbit_figures(study)

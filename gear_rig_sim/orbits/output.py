@@ -99,6 +99,11 @@ def read_result(csv_path, json_path) -> ContinuationResult:
         rows = [{k: (int(v) if k in INT_COLUMNS else float(v)) for k, v in r.items()}
                 for r in csv.DictReader(fh)]
     js = json.loads(Path(json_path).read_text())
+    missing = [k for k in (*RESULT_KEYS, 'special_points', 'stop_reason', 'branches', 'inputs')
+               if k not in js]
+    if missing:
+        raise ValueError(f'{json_path}: not a continuation result as written here '
+                         f'(no {", ".join(missing)})')
     return ContinuationResult(rows=rows, special_points=js['special_points'],
                               stop_reason=js['stop_reason'], branches=js['branches'],
                               fault=js.get('fault'), inputs=js['inputs'],

@@ -233,6 +233,23 @@ def test_report_only_of_a_folder_without_a_valid_results_json_exits_2(tmp_path, 
     assert err.count('\n') == 1 and 'results.json is not JSON' in err
 
 
+def test_report_only_of_a_branch_file_it_did_not_write_exits_2_and_writes_no_page(tmp_path,
+                                                                                  capsys):
+    """A run folder whose orbit JSON lacks the result's fields: one line naming it, no page."""
+    from gear_rig_sim.sweep.grid import STUDY_QUICK
+    (tmp_path / 'NC_none_orbits.csv').write_text('mesh_frequency_hz,branch\n')
+    (tmp_path / 'NC_none_orbits.json').write_text('{"special_points": []}')
+    (tmp_path / 'results.json').write_text(json.dumps({
+        'settings': STUDY_QUICK.as_dict(), 'figures_requested': [],
+        'cases': {'NC_none': {'status': 'refused', 'reason': 'test'}},
+        'orbits': {'NC_none': {'status': 'ok', 'csv': 'NC_none_orbits.csv',
+                               'json': 'NC_none_orbits.json'}}}))
+    assert main(['--report-only', '--out', str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count('\n') == 1 and 'NC_none_orbits.json' in err and 'multiplier_count' in err
+    assert not (tmp_path / DOC_NAME).exists()
+
+
 @pytest.mark.slow
 def test_a_result_that_cannot_be_written_after_the_run_exits_1_with_one_line(
         study, tmp_path, capsys, monkeypatch):
