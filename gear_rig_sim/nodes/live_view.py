@@ -8,9 +8,11 @@ live_view: the running rig in Rerun, through the same mapping and blueprint as `
 
 It subscribes to the sim's topics (``dte_batch`` and the JointState topics as serialized bytes,
 decoded with :mod:`gear_rig_sim.common.cdr`), the sweep's ``sweep/odte`` and the sim node's
-``/parameter_events``, queues what arrives, and every ``--flush-period`` logs the queue through
-:class:`gear_rig_sim.viz.rerun_map.RigMap` (columns, not one call a sample), so a tick costs
-the node a list append. The timeline is sim time. When the DTE arrives faster than
+``/parameter_events``, and every ``--flush-period`` logs what arrived through
+:class:`gear_rig_sim.viz.rerun_map.RigMap` (columns, not one call a sample). The rig's topics
+are read by a hidden node that no executor waits on: DDS keeps their messages (up to 1000 a
+topic) until a timer takes them all every INTAKE_PERIOD, so a tick costs the node no executor
+turn. The timeline is sim time. When the DTE arrives faster than
 ``--max-dte-rate`` samples per wall second (the sim's fast mode, ``real_time_factor`` 0), it is
 logged as the min and max of every k steps, k a power of two, and the node says so (a log line
 and ``/events/view``); at real time with the default tick everything is logged.
@@ -51,8 +53,8 @@ PROG = 'live_view'
 EXIT_VIEWER_LOST = 3
 #: gear animation frames per wall second at most
 MAX_GEAR_FPS = 100
-#: queued messages a subscription callback takes at once
-DRAIN_MAX = 256
+#: wall seconds between two takes of the rig's queued messages (at most 1000 a topic wait)
+INTAKE_PERIOD = 0.02
 
 
 def _namespace(text: str) -> str:
@@ -211,10 +213,11 @@ class LiveView(Node):
             self.link = V.ViewerLink(url, self.streams, self._grpc_stream, self._viewer_note,
                                      self.process)
 
-        # queues filled by the callbacks, emptied by the flush timer
-        self._drain = True
+        # queues filled by the intake timer, emptied by the flush timer
         self._q = {k: [] for k in (ifc.DTE_BATCH, ifc.JOINT_STATES, ifc.MESH_STATE,
                                    ifc.CLUTCH_ENGAGED, ifc.SWEEP_ODTE)}
+        self._readers = []
+        self._intake = self._intake_node()
         self._events: list = []
         # best effort by default: a reliable reader costs the sim acknowledgements, and
         # resends whenever the (niced) view falls behind; lost batches show in /events/view
@@ -239,6 +242,7 @@ class LiveView(Node):
         self._logged = 0
         self._last_flush = time.monotonic()
         self._started = False
+        self.create_timer(INTAKE_PERIOD, self.take_queued)
         self.create_timer(opts.flush_period, self.flush)
         self.create_timer(1.0, self._second)
         if self.link is not None:
@@ -284,32 +288,32 @@ class LiveView(Node):
             self.map.refresh(self.map.last_time)
 
     # ------------------------------------------------------------------ callbacks
+    def _intake_node(self) -> Node:
+        """
+        Return the hidden node that holds the rig's readers and that no executor spins.
+
+        An executor turn per message (it rebuilds and waits on its wait set) costs far more
+        than the message, and the fast-mode sim sends about 3000 a second on these topics.
+        The node ignores the process's ROS arguments (a ``__node`` remap would otherwise name
+        it like this one); the topics are resolved, remaps included, by this node instead.
+        """
+        return Node(f'_{self.get_name()}_intake', namespace=self.get_namespace(),
+                    context=self.context, use_global_arguments=False, enable_rosout=False,
+                    start_parameter_services=False)
+
     def _subscribe(self, kind, mtype, topic, qos):
-        """
-        Create a raw subscription whose callback also takes what else is queued (up to DRAIN_MAX).
+        """Read ``topic`` as serialized bytes on the intake node, for ``take_queued``."""
+        sub = self._intake.create_subscription(mtype, self.resolve_topic_name(topic),
+                                               lambda raw: None, qos, raw=True)
+        self._readers.append((sub, mtype, self._q[kind]))
 
-        The executor costs far more per message (it rebuilds and waits on its wait set) than the
-        append, and would fall behind the fast-mode sim otherwise.
-        """
-        queue = self._q[kind]
-        holder = {}
-
-        def callback(raw):
-            queue.append(raw)
-            sub = holder.get('sub')
-            if sub is None or not self._drain:
-                return
-            try:
-                with sub.handle:
-                    take = sub.handle.take_message
-                    for _ in range(DRAIN_MAX):
-                        taken = take(mtype, True)
-                        if taken is None:
-                            break
-                        queue.append(taken[0])
-            except AttributeError:
-                self._drain = False
-        holder['sub'] = self.create_subscription(mtype, topic, callback, qos, raw=True)
+    def take_queued(self):
+        """Move every message the rig's readers hold into the queues, without a wait."""
+        for sub, mtype, queue in self._readers:
+            with sub.handle:
+                take = sub.handle.take_message
+                while (taken := take(mtype, True)) is not None:
+                    queue.append(taken[0])
 
     def _on_event(self, event):
         changes = parameter_changes(event, self.sim_fqn)
@@ -399,7 +403,8 @@ class LiveView(Node):
         """Log everything queued since the last pass."""
         self._ask_parameters()
         q = {}
-        for kind, queue in self._q.items():   # the callbacks append to these very lists
+        self.take_queued()
+        for kind, queue in self._q.items():
             if queue:
                 q[kind] = queue[:]
                 queue.clear()
@@ -442,6 +447,10 @@ class LiveView(Node):
             self.get_logger().error(f'logging failed: {" ".join(str(exc).split())[:200]}')
 
     # ------------------------------------------------------------------ shut down
+    def destroy_node(self):
+        self._intake.destroy_node()
+        super().destroy_node()
+
     def close(self):
         self.flush()
         if self.link is not None:

@@ -77,10 +77,12 @@ def wait_for(predicate, timeout=TIMEOUT, step=0.05):
     return predicate()
 
 
-def sim(procs, env, tmp_path, *params, name='sim'):
+def sim(procs, env, tmp_path, *params, name='sim', remaps=()):
     args = [installed_executable('sim_node'), '--ros-args']
     for p in params:
         args += ['-p', p]
+    for r in remaps:
+        args += ['-r', r]
     p = Proc(args, env, tmp_path / f'{name}.log')
     procs.append(p)
     return p
@@ -323,6 +325,28 @@ def test_save_against_a_running_sim_holds_dte_clutch_angles_and_the_parameter_ev
         in table
     from rerun.chunk import RrdReader
     assert RrdReader(rrd).blueprints(), 'no blueprint in the .rrd'
+
+
+def test_remaps_reach_the_hidden_intake_node_that_reads_the_rig(procs, probe, ros_env,
+                                                                 tmp_path):
+    """The rig's readers sit on a node of their own; ``-r`` remaps still decide what it reads."""
+    rrd = tmp_path / 'live.rrd'
+    sim(procs, ros_env, tmp_path, 'clutch_config:=CI', remaps=['dte_batch:=dte_elsewhere'])
+    view = live_view(procs, ros_env, tmp_path, '--save', rrd, '--ros-args', '-r',
+                     '__node:=viewer_a', '-r', '/dte_batch:=/dte_elsewhere')
+    assert receiving(probe, view)
+
+    def names():
+        return {n for n, _ in probe.node.get_node_names_and_namespaces()}
+
+    def readers():
+        return {i.node_name for i in probe.node.get_subscriptions_info_by_topic('/dte_elsewhere')}
+    assert probe.spin(lambda: {'viewer_a', '_viewer_a_intake'} <= names()), names()
+    assert probe.spin(lambda: readers() == {'_viewer_a_intake'}), readers()
+    assert probe.sim_time_passes(0.2), view.log()
+    assert view.signal(signal.SIGINT) == 0, view.log()
+    dte = rrd_times(rrd, '/dte/dte')
+    assert dte.size > 0.2 / 1e-5 and dte.size == round((dte[-1] - dte[0]) / 1e-5) + 1
 
 
 def test_a_reset_and_a_clutch_change_are_marked_events_and_break_the_series(
