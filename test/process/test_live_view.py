@@ -327,8 +327,8 @@ def test_save_against_a_running_sim_holds_dte_clutch_angles_and_the_parameter_ev
     assert RrdReader(rrd).blueprints(), 'no blueprint in the .rrd'
 
 
-def test_remaps_reach_the_hidden_intake_node_that_reads_the_rig(procs, probe, ros_env,
-                                                                 tmp_path):
+def test_remaps_reach_the_hidden_intake_node_that_reads_the_rig(
+        procs, probe, ros_env, tmp_path):
     """The rig's readers sit on a node of their own; ``-r`` remaps still decide what it reads."""
     rrd = tmp_path / 'live.rrd'
     sim(procs, ros_env, tmp_path, 'clutch_config:=CI', remaps=['dte_batch:=dte_elsewhere'])
