@@ -1,17 +1,20 @@
 """
 Does live_view slow the rig? The sim's achieved real-time factor with and without it.
 
-    python bench/bench_live_view.py                  # 3 pairs of 12 s runs, fast mode
-    python bench/bench_live_view.py --pairs 2 --seconds 8
+    python bench/bench_live_view.py                  # 3 rounds of 12 s runs, fast mode
+    python bench/bench_live_view.py --rounds 2 --seconds 8
 
 The installed ``sim_node`` in fast mode (``real_time_factor:=0``, CB, driver excitation, 2500 Hz,
-defaults otherwise) runs alone, then with the installed ``live_view --save FILE.rrd``, the two
-alternating (without/with, then with/without, ...) so that a drift in the machine's load hits
-both. The measure is the sim's own: sim time over wall time from its ``/diagnostics``
-(``sim_time_s`` of the simulation status against the wall time each arrives), over ``--seconds``
-after a 2 s warm-up; ``real_time_factor_achieved`` of the timing status is reported too. This
+defaults otherwise) runs alone, with a passive reader, and with the installed ``live_view
+--save FILE.rrd``, in a rotated order each round so that a drift in the machine's load hits all
+three. The passive reader (this script with ``--passive-reader``) subscribes to what live_view
+reads, with the same QoS and priority, and only takes the messages: what any subscriber costs
+the sim's DDS writers, the floor under live_view's own cost. The measure is the sim's own: sim
+time over wall time from its ``/diagnostics`` (``sim_time_s`` of the simulation status against
+the wall time each arrives), over ``--seconds`` after a 2 s warm-up; ``real_time_factor_achieved``
+of the timing status is reported too. This
 process subscribes to ``/diagnostics`` only. Target: with live_view the factor is at least 90 %
-of without (the mean of the pairs). Needs the Makefile's environment (AMENT_PREFIX_PATH).
+of without (the means over the rounds). Needs the Makefile's environment (AMENT_PREFIX_PATH).
 """
 from __future__ import annotations
 
@@ -19,6 +22,7 @@ import argparse
 import os
 import re
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -42,7 +46,43 @@ def cpu_seconds(pid: int) -> float:
         return float('nan')
 
 
-def one_run(with_view: bool, seconds: float, domain: int, tmp: Path, index: int,
+#: the topics live_view reads from the sim, which the passive reader reads too
+READ_TOPICS = (('dte_batch', 'std_msgs.msg', 'Float64MultiArray'),
+               ('joint_states', 'sensor_msgs.msg', 'JointState'),
+               ('mesh_state', 'sensor_msgs.msg', 'JointState'),
+               ('clutch_engaged', 'sensor_msgs.msg', 'JointState'))
+
+
+def passive_reader() -> int:
+    """Read live_view's topics as it does (best effort, depth 1000, niced, 20 ms), keep none."""
+    import importlib
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    os.nice(10)
+    rclpy.init()
+    node = rclpy.create_node('_bench_passive_reader')
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
+    subs = []
+    for topic, module, name in READ_TOPICS:
+        mtype = getattr(importlib.import_module(module), name)
+        subs.append((node.create_subscription(mtype, '/' + topic, lambda raw: None, qos,
+                                              raw=True), mtype))
+    stop = []
+    signal.signal(signal.SIGINT, lambda *a: stop.append(1))
+    taken = 0
+    while not stop:
+        time.sleep(0.02)
+        for sub, mtype in subs:
+            with sub.handle:
+                while sub.handle.take_message(mtype, True) is not None:
+                    taken += 1
+    print(f'taken {taken}')
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+def one_run(arm: str, seconds: float, domain: int, tmp: Path, index: int,
             view_argv=None) -> dict:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -58,6 +98,9 @@ def one_run(with_view: bool, seconds: float, domain: int, tmp: Path, index: int,
     view = None
     view_log = tmp / f'live_view_{index}.log'
     rrd = tmp / f'live_{index}.rrd'
+    with_view = arm != 'alone'
+    if arm == 'reader':
+        view_argv = [sys.executable, __file__, '--passive-reader']
     if with_view:
         view = subprocess.Popen(view_argv or [executable('live_view'), '--save', str(rrd)],
                                 env=env,
@@ -115,7 +158,7 @@ def one_run(with_view: bool, seconds: float, domain: int, tmp: Path, index: int,
     window = [s for s in samples if t_start <= s[0] <= t_start + seconds]
     rtf = (window[-1][1] - window[0][1]) / (window[-1][0] - window[0][0])
     reported = [s[2] for s in window[1:] if s[2] is not None]
-    out = {'with_view': with_view, 'rtf': rtf,
+    out = {'arm': arm, 'rtf': rtf,
            'rtf_reported': sum(reported) / len(reported) if reported else float('nan'),
            'load': os.getloadavg()[0], 'sim_cpu': sim_cpu, 'view_cpu': view_cpu}
     if with_view and not view_argv:
@@ -131,35 +174,50 @@ def one_run(with_view: bool, seconds: float, domain: int, tmp: Path, index: int,
     return out
 
 
+ARMS = ('alone', 'reader', 'view')
+LABEL = {'alone': 'alone          ', 'reader': 'passive reader ', 'view': 'live_view --save'}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
-    ap.add_argument('--pairs', type=int, default=3)
+    ap.add_argument('--rounds', type=int, default=3)
     ap.add_argument('--seconds', type=float, default=12.0)
+    ap.add_argument('--passive-reader', action='store_true', help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.passive_reader:
+        return passive_reader()
     from gear_rig_sim.common.ros_domain import claim_domain_id
     domain, _lock = claim_domain_id()
     print(f'bench_live_view: {machine()}; ROS domain {domain}')
     runs = []
     with tempfile.TemporaryDirectory(prefix='bench_live_view_') as tmp:
-        for i in range(args.pairs):
-            order = (False, True) if i % 2 == 0 else (True, False)
-            for w in order:
-                r = one_run(w, args.seconds, domain, Path(tmp), len(runs))
+        for i in range(args.rounds):
+            for arm in ARMS[i % 3:] + ARMS[:i % 3]:
+                r = one_run(arm, args.seconds, domain, Path(tmp), len(runs))
                 runs.append(r)
                 extra = ''
-                if w:
+                if arm == 'view':
                     extra = (f'  live_view: k {r["decimation"]}, {r["samples_in"]} samples in, '
                              f'{r["points"]} points, {r["lost"]} lost, {r["rrd_mb"]:.1f} MB, '
                              f'CPU {r["view_cpu"]:.1f} s')
-                print(f'  {"with   " if w else "without"} live_view: sim {r["rtf"]:6.2f}x real '
-                      f'time (diagnostics say {r["rtf_reported"]:.2f}x), load '
-                      f'{r["load"]:.2f}, sim CPU {r["sim_cpu"]:.1f} s{extra}', flush=True)
-    without = [r['rtf'] for r in runs if not r['with_view']]
-    with_ = [r['rtf'] for r in runs if r['with_view']]
-    ratio = (sum(with_) / len(with_)) / (sum(without) / len(without))
-    print(f'\nsim real-time factor without live_view {sum(without) / len(without):.2f}x, with '
-          f'live_view --save {sum(with_) / len(with_):.2f}x: ratio {ratio:.3f} '
-          f'(target >= 0.90: {"met" if ratio >= 0.9 else "NOT met"}); {machine()}')
+                elif arm == 'reader':
+                    extra = f'  reader CPU {r["view_cpu"]:.1f} s'
+                print(f'  {LABEL[arm]}: sim {r["rtf"]:6.2f}x real time (diagnostics say '
+                      f'{r["rtf_reported"]:.2f}x), load {r["load"]:.2f}, sim CPU '
+                      f'{r["sim_cpu"]:.1f} s{extra}', flush=True)
+    mean = {a: sum(r['rtf'] for r in runs if r['arm'] == a) / args.rounds for a in ARMS}
+    ratio = mean['view'] / mean['alone']
+    # each round's three runs are minutes apart at most: their ratio is the paired estimate,
+    # and its median is not moved by one run that another tenant of the machine slowed down
+    by_round = [{r['arm']: r['rtf'] for r in runs[3 * i:3 * i + 3]} for i in range(args.rounds)]
+    paired = sorted(r['view'] / r['alone'] for r in by_round)
+    print('\nper round, live_view / alone: ' + ', '.join(f'{x:.3f}' for x in paired)
+          + f'; median {statistics.median(paired):.3f}')
+    print(f'sim real-time factor alone {mean["alone"]:.2f}x, with a passive reader '
+          f'{mean["reader"]:.2f}x, with live_view --save {mean["view"]:.2f}x: ratio '
+          f'{ratio:.3f} (target >= 0.90: {"met" if ratio >= 0.9 else "NOT met"}); passive '
+          f'reader / alone {mean["reader"] / mean["alone"]:.3f}, live_view / passive reader '
+          f'{mean["view"] / mean["reader"]:.3f}; {machine()}')
     return 0
 
 
