@@ -12,8 +12,9 @@ reads, with the same QoS and priority, and only takes the messages: what any sub
 the sim's DDS writers, the floor under live_view's own cost. The measure is the sim's own: sim
 time over wall time from its ``/diagnostics`` (``sim_time_s`` of the simulation status against
 the wall time each arrives), over ``--seconds`` after a 2 s warm-up; ``real_time_factor_achieved``
-of the timing status is reported too. This
-process subscribes to ``/diagnostics`` only. Target: with live_view the factor is at least 90 %
+of the timing status is reported too, and so is the steal time over the window (CPU time the
+hypervisor gave to other machines: a run with seconds of it was disturbed). This process
+subscribes to ``/diagnostics`` only. Target: with live_view the factor is at least 90 %
 of without (the means over the rounds). Needs the Makefile's environment (AMENT_PREFIX_PATH).
 """
 from __future__ import annotations
@@ -82,8 +83,17 @@ def passive_reader() -> int:
     return 0
 
 
+def steal_seconds() -> float:
+    """CPU time the hypervisor gave to other machines, summed over this machine's CPUs [s]."""
+    try:
+        fields = Path('/proc/stat').read_text().splitlines()[0].split()
+        return int(fields[8]) / os.sysconf('SC_CLK_TCK')
+    except (OSError, IndexError, ValueError):
+        return float('nan')
+
+
 def one_run(arm: str, seconds: float, domain: int, tmp: Path, index: int,
-            view_argv=None) -> dict:
+            view_argv=None, steps_per_tick: int = 1000) -> dict:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -93,7 +103,8 @@ def one_run(arm: str, seconds: float, domain: int, tmp: Path, index: int,
     sim = subprocess.Popen([executable('sim_node'), '--ros-args', '-p', 'real_time_factor:=0.0',
                             '-p', 'paused:=true', '-p', 'diagnostics_period:=0.5',
                             '-p', 'clutch_config:=CB', '-p', 'excitation:=driver',
-                            '-p', 'mesh_frequency:=2500.0'], env=env,
+                            '-p', 'mesh_frequency:=2500.0',
+                            '-p', f'steps_per_tick:={steps_per_tick}'], env=env,
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     view = None
     view_log = tmp / f'live_view_{index}.log'
@@ -143,7 +154,10 @@ def one_run(arm: str, seconds: float, domain: int, tmp: Path, index: int,
             assert spin_until(lambda: 'receiving /' in view_log.read_text(), 30), \
                 view_log.read_text()
         t_start = time.monotonic() + 2.0
+        spin_until(lambda: time.monotonic() >= t_start, 10)
+        steal0 = steal_seconds()
         spin_until(lambda: time.monotonic() >= t_start + seconds, seconds + 10)
+        steal = steal_seconds() - steal0
         view_cpu = cpu_seconds(view.pid) if view else None
         sim_cpu = cpu_seconds(sim.pid)
     finally:
@@ -160,7 +174,8 @@ def one_run(arm: str, seconds: float, domain: int, tmp: Path, index: int,
     reported = [s[2] for s in window[1:] if s[2] is not None]
     out = {'arm': arm, 'rtf': rtf,
            'rtf_reported': sum(reported) / len(reported) if reported else float('nan'),
-           'load': os.getloadavg()[0], 'sim_cpu': sim_cpu, 'view_cpu': view_cpu}
+           'load': os.getloadavg()[0], 'sim_cpu': sim_cpu, 'view_cpu': view_cpu,
+           'steal': steal}
     if with_view and not view_argv:
         text = view_log.read_text()
         k = re.findall(r'every (\d+) steps', text)
@@ -182,18 +197,22 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--rounds', type=int, default=3)
     ap.add_argument('--seconds', type=float, default=12.0)
+    ap.add_argument('--steps-per-tick', type=int, default=1000,
+                    help="the sim's steps_per_tick: dte_batch messages are that many steps each")
     ap.add_argument('--passive-reader', action='store_true', help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.passive_reader:
         return passive_reader()
     from gear_rig_sim.common.ros_domain import claim_domain_id
     domain, _lock = claim_domain_id()
-    print(f'bench_live_view: {machine()}; ROS domain {domain}')
+    print(f'bench_live_view: {machine()}; ROS domain {domain}; steps_per_tick '
+          f'{args.steps_per_tick}')
     runs = []
     with tempfile.TemporaryDirectory(prefix='bench_live_view_') as tmp:
         for i in range(args.rounds):
             for arm in ARMS[i % 3:] + ARMS[:i % 3]:
-                r = one_run(arm, args.seconds, domain, Path(tmp), len(runs))
+                r = one_run(arm, args.seconds, domain, Path(tmp), len(runs),
+                            steps_per_tick=args.steps_per_tick)
                 runs.append(r)
                 extra = ''
                 if arm == 'view':
@@ -203,8 +222,8 @@ def main(argv=None) -> int:
                 elif arm == 'reader':
                     extra = f'  reader CPU {r["view_cpu"]:.1f} s'
                 print(f'  {LABEL[arm]}: sim {r["rtf"]:6.2f}x real time (diagnostics say '
-                      f'{r["rtf_reported"]:.2f}x), load {r["load"]:.2f}, sim CPU '
-                      f'{r["sim_cpu"]:.1f} s{extra}', flush=True)
+                      f'{r["rtf_reported"]:.2f}x), load {r["load"]:.2f}, steal '
+                      f'{r["steal"]:.1f} s, sim CPU {r["sim_cpu"]:.1f} s{extra}', flush=True)
     mean = {a: sum(r['rtf'] for r in runs if r['arm'] == a) / args.rounds for a in ARMS}
     ratio = mean['view'] / mean['alone']
     # each round's three runs are minutes apart at most: their ratio is the paired estimate,
