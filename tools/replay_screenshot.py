@@ -4,7 +4,10 @@ A real screenshot of the Rerun viewer showing a replay recording (the README pic
     python tools/replay_screenshot.py runs/<timestamp>/rig.rrd [-o docs/images/replay.png]
 
 Runs the native viewer (`rerun --screenshot-to`) under a private Xvfb display with Mesa's
-software renderer, on loopback only, then scales the picture down to --width pixels. Needs
+software renderer, on loopback only, then scales the picture down to --width pixels. The
+viewer would start playing from the first sample, before the first sweep point has a spectrum;
+so the recording's own layout is sent again, from the same code, with the time cursor at the
+end (`following`), in a second file opened beside it. Needs
 Xvfb and Mesa (Debian: `apt-get install xvfb mesa-vulkan-drivers libgl1-mesa-dri`); about 15 s
 on the development machine.
 """
@@ -36,6 +39,27 @@ def free_display() -> int:
     raise RuntimeError('no free X display number')
 
 
+def cursor_at_end_blueprint(rrd: Path, out: Path) -> None:
+    """Write ``out``: the replay layout of what ``rrd`` holds, with the cursor at the end."""
+    import rerun as rr
+    from rerun.chunk import RrdReader
+    sys.path.insert(0, str(REPO))
+    from gear_rig_sim.viz.rerun_layout import APP_ID, SPECTRUM, WATERFALL, blueprint
+    reader = RrdReader(rrd)
+    chunks = list(reader.stream().to_chunks())
+    paths = {c.entity_path for c in chunks}
+    recording_id = next((c.recording_id for c in chunks if hasattr(c, 'recording_id')), None)
+    directions = tuple(d for d in ('up', 'down') if f'/{WATERFALL}/{d}' in paths)
+    bp = blueprint(any(p.startswith('/sweep') for p in paths),
+                   any(p.startswith('/gears') for p in paths), None,
+                   any(p.startswith('/clutch') for p in paths),
+                   directions if f'/{SPECTRUM}' in paths else (), play_state='following')
+    rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
+    rec.save(out)
+    rec.send_blueprint(bp, make_active=True)
+    rec.flush()
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('rrd', help='the .rrd to show (e.g. the demo\'s rig.rrd)')
@@ -57,10 +81,13 @@ def main(argv=None) -> int:
         time.sleep(1.0)
         with tempfile.TemporaryDirectory() as tmp:
             raw = Path(tmp) / 'shot.png'
+            layout = Path(tmp) / 'layout.rrd'
+            cursor_at_end_blueprint(Path(args.rrd), layout)
             env = dict(os.environ, DISPLAY=f':{display}')
             result = subprocess.run(
                 [str(rerun), '--bind', '127.0.0.1', '--port', str(free_port()),
-                 '--screenshot-to', str(raw), '--window-size', args.window, args.rrd],
+                 '--screenshot-to', str(raw), '--window-size', args.window, args.rrd,
+                 str(layout)],
                 env=env, capture_output=True, text=True, timeout=180)
             if result.returncode != 0 or not raw.exists():
                 print(result.stdout[-2000:] + result.stderr[-2000:], file=sys.stderr)

@@ -62,12 +62,14 @@ def _spectra_views(rrb, directions):
 
 
 def blueprint(has_sweep: bool, has_gears: bool, sweep_rows=None, has_clutch: bool = True,
-              spectra_directions=()):
+              spectra_directions=(), play_state=None):
     """
     Lay out replay and live_view: time series left, sweep, gears and text right.
 
     ``spectra_directions`` (the directions of a side file's waterfalls, replay only) adds a
     third column with the order spectrum of the current point and the waterfalls.
+    ``play_state`` ('playing', 'paused', 'following'; None: the viewer's choice) is where the
+    time cursor starts.
     """
     import rerun.blueprint as rrb
     everything = rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
@@ -104,4 +106,4 @@ def blueprint(has_sweep: bool, has_gears: bool, sweep_rows=None, has_clutch: boo
     return rrb.Blueprint(
         rrb.Horizontal(*columns, column_shares=shares),
         rrb.BlueprintPanel(state='collapsed'), rrb.SelectionPanel(state='collapsed'),
-        rrb.TimePanel(timeline=TIMELINE, state='collapsed'))
+        rrb.TimePanel(timeline=TIMELINE, state='collapsed', play_state=play_state))
