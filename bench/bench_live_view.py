@@ -33,6 +33,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchlib import machine  # noqa: E402
 
+from gear_rig_sim.common import interface as ifc  # noqa: E402
+
 
 def executable(name):
     from ament_index_python.packages import get_package_prefix
@@ -48,10 +50,10 @@ def cpu_seconds(pid: int) -> float:
 
 
 #: the topics live_view reads from the sim, which the passive reader reads too
-READ_TOPICS = (('dte_batch', 'std_msgs.msg', 'Float64MultiArray'),
-               ('joint_states', 'sensor_msgs.msg', 'JointState'),
-               ('mesh_state', 'sensor_msgs.msg', 'JointState'),
-               ('clutch_engaged', 'sensor_msgs.msg', 'JointState'))
+READ_TOPICS = ((ifc.DTE_BATCH, 'std_msgs.msg', 'Float64MultiArray'),
+               (ifc.JOINT_STATES, 'sensor_msgs.msg', 'JointState'),
+               (ifc.MESH_STATE, 'sensor_msgs.msg', 'JointState'),
+               (ifc.CLUTCH_ENGAGED, 'sensor_msgs.msg', 'JointState'))
 
 
 def passive_reader() -> int:

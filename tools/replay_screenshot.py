@@ -45,16 +45,13 @@ def cursor_at_end_blueprint(rrd: Path, out: Path) -> None:
     from rerun.chunk import RrdReader
     sys.path.insert(0, str(REPO))
     from gear_rig_sim.viz.rerun_layout import APP_ID, SPECTRUM, WATERFALL, blueprint
-    reader = RrdReader(rrd)
-    chunks = list(reader.stream().to_chunks())
-    paths = {c.entity_path for c in chunks}
-    recording_id = next((c.recording_id for c in chunks if hasattr(c, 'recording_id')), None)
+    paths = {c.entity_path for c in RrdReader(rrd).stream().to_chunks()}
     directions = tuple(d for d in ('up', 'down') if f'/{WATERFALL}/{d}' in paths)
     bp = blueprint(any(p.startswith('/sweep') for p in paths),
                    any(p.startswith('/gears') for p in paths), None,
                    any(p.startswith('/clutch') for p in paths),
                    directions if f'/{SPECTRUM}' in paths else (), play_state='following')
-    rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
+    rec = rr.RecordingStream(APP_ID)             # a blueprint belongs to the application id
     rec.save(out)
     rec.send_blueprint(bp, make_active=True)
     rec.flush()

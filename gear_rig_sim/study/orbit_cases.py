@@ -37,7 +37,6 @@ ORBIT_FIGURES = {'fig03_orbits': ('NC_none', 'Fig. 3 response diagram: NC, no ex
                  'fig06_orbits': ('CB_driver', 'Fig. 6 response diagram: CB, driver excitation')}
 #: special points that can end a stable stretch of a branch
 ENDING_KINDS = ('fold', 'turning_point', 'branch_point', 'period_doubling', 'neimark_sacker')
-_INT_COLUMNS = ('branch', 'point', 'period_multiple', 'stable', 'newton_iterations')
 
 
 def orbit_settings(settings: dict) -> ContinuationSettings:

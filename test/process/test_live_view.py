@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from helpers import REPO, installed_executable, launch, spin_until, stop
+from helpers import REPO, installed_executable, launch, ros_args, spin_until, stop
 
 from gear_rig_sim.common import interface as ifc
 
@@ -78,11 +78,9 @@ def wait_for(predicate, timeout=TIMEOUT, step=0.05):
 
 
 def sim(procs, env, tmp_path, *params, name='sim', remaps=()):
-    args = [installed_executable('sim_node'), '--ros-args']
+    args = [installed_executable('sim_node'), *ros_args(remaps=remaps)]
     for p in params:
         args += ['-p', p]
-    for r in remaps:
-        args += ['-r', r]
     p = Proc(args, env, tmp_path / f'{name}.log')
     procs.append(p)
     return p
