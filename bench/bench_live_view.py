@@ -1,8 +1,8 @@
 """
 Does live_view slow the rig? The sim's achieved real-time factor with and without it.
 
-    python bench/bench_live_view.py                  # 3 rounds of 12 s runs, fast mode
-    python bench/bench_live_view.py --rounds 2 --seconds 8
+    python bench/bench_live_view.py                  # 12 rounds of 6 s runs, fast mode
+    python bench/bench_live_view.py --rounds 20 --seconds 6
 
 The installed ``sim_node`` in fast mode (``real_time_factor:=0``, CB, driver excitation, 2500 Hz,
 defaults otherwise) runs alone, with a passive reader, and with the installed ``live_view
@@ -15,12 +15,16 @@ the wall time each arrives), over ``--seconds`` after a 2 s warm-up; ``real_time
 of the timing status is reported too, and so is the steal time over the window (CPU time the
 hypervisor gave to other machines: a run with seconds of it was disturbed). This process
 subscribes to ``/diagnostics`` only. Target: with live_view the factor is at least 90 %
-of without (the means over the rounds). Needs the Makefile's environment (AMENT_PREFIX_PATH).
+of without (the means over the rounds). The sim alone varies by 10-15 % from one run to the
+next on a shared virtual machine, so the ratios come with a 90 % bootstrap interval over the
+rounds (fixed seed): a few rounds cannot resolve 10 %. Needs the Makefile's environment
+(AMENT_PREFIX_PATH).
 """
 from __future__ import annotations
 
 import argparse
 import os
+import random
 import re
 import signal
 import statistics
@@ -50,7 +54,7 @@ def cpu_seconds(pid: int) -> float:
 
 
 #: the topics live_view reads from the sim, which the passive reader reads too
-READ_TOPICS = ((ifc.DTE_BATCH, 'std_msgs.msg', 'Float64MultiArray'),
+READ_TOPICS = ((ifc.DTE_BUNDLE, 'std_msgs.msg', 'Float64MultiArray'),
                (ifc.JOINT_STATES, 'sensor_msgs.msg', 'JointState'),
                (ifc.MESH_STATE, 'sensor_msgs.msg', 'JointState'),
                (ifc.CLUTCH_ENGAGED, 'sensor_msgs.msg', 'JointState'))
@@ -147,7 +151,7 @@ def one_run(arm: str, seconds: float, domain: int, tmp: Path, index: int,
     try:
         assert spin_until(params.services_are_ready, 30), 'sim parameter services'
         if with_view:
-            assert spin_until(lambda: node.count_subscribers('/dte_batch') >= 1, 30), \
+            assert spin_until(lambda: node.count_subscribers(f'/{ifc.DTE_BUNDLE}') >= 1, 30), \
                 'live_view never subscribed'
             spin_until(lambda: False, 1.0)          # let the match settle
         fut = params.set_parameters([Parameter('paused', value=False)])
@@ -191,14 +195,25 @@ def one_run(arm: str, seconds: float, domain: int, tmp: Path, index: int,
     return out
 
 
+def bootstrap(by_round, num: str, den: str, draws: int = 10000, seed: int = 0):
+    """Return the 5 % and 95 % points of mean(num) / mean(den), rounds drawn with replacement."""
+    rng = random.Random(seed)
+    ratios = []
+    for _ in range(draws):
+        pick = [rng.choice(by_round) for _ in by_round]
+        ratios.append(sum(r[num] for r in pick) / sum(r[den] for r in pick))
+    ratios.sort()
+    return ratios[int(0.05 * draws)], ratios[int(0.95 * draws) - 1]
+
+
 ARMS = ('alone', 'reader', 'view')
 LABEL = {'alone': 'alone          ', 'reader': 'passive reader ', 'view': 'live_view --save'}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
-    ap.add_argument('--rounds', type=int, default=3)
-    ap.add_argument('--seconds', type=float, default=12.0)
+    ap.add_argument('--rounds', type=int, default=12)
+    ap.add_argument('--seconds', type=float, default=6.0)
     ap.add_argument('--steps-per-tick', type=int, default=1000,
                     help="the sim's steps_per_tick: dte_batch messages are that many steps each")
     ap.add_argument('--passive-reader', action='store_true', help=argparse.SUPPRESS)
@@ -234,11 +249,20 @@ def main(argv=None) -> int:
     paired = sorted(r['view'] / r['alone'] for r in by_round)
     print('\nper round, live_view / alone: ' + ', '.join(f'{x:.3f}' for x in paired)
           + f'; median {statistics.median(paired):.3f}')
+    spread = {a: (min(r[a] for r in by_round), max(r[a] for r in by_round)) for a in ARMS}
+    print('sim alone from {0[0]:.2f}x to {0[1]:.2f}x, with a passive reader {1[0]:.2f}x to '
+          '{1[1]:.2f}x, with live_view {2[0]:.2f}x to {2[1]:.2f}x'.format(
+              *(spread[a] for a in ARMS)))
+    lo, hi = bootstrap(by_round, 'view', 'alone')
+    rlo, rhi = bootstrap(by_round, 'reader', 'alone')
+    verdict = ('met' if lo >= 0.9 else 'NOT met' if hi < 0.9 else
+               'met by the estimate, not resolved by the interval' if ratio >= 0.9 else
+               'NOT met by the estimate, not resolved by the interval')
     print(f'sim real-time factor alone {mean["alone"]:.2f}x, with a passive reader '
           f'{mean["reader"]:.2f}x, with live_view --save {mean["view"]:.2f}x: ratio '
-          f'{ratio:.3f} (target >= 0.90: {"met" if ratio >= 0.9 else "NOT met"}); passive '
-          f'reader / alone {mean["reader"] / mean["alone"]:.3f}, live_view / passive reader '
-          f'{mean["view"] / mean["reader"]:.3f}; {machine()}')
+          f'{ratio:.3f}, 90 % interval {lo:.3f}-{hi:.3f} (target >= 0.90: {verdict}); passive '
+          f'reader / alone {mean["reader"] / mean["alone"]:.3f} ({rlo:.3f}-{rhi:.3f}), '
+          f'live_view / passive reader {mean["view"] / mean["reader"]:.3f}; {machine()}')
     return 0
 
 
