@@ -257,7 +257,10 @@ class RigMap:
         bt = t0 + dt * np.maximum(n - 1, 0)
         self._events(heads, t0, bt)
         self.samples_in += int(n.sum())
-        t = np.concatenate([t0[i] + dt[i] * np.arange(len(s)) for i, s in enumerate(samples)])
+        # sample j of batch i is at t0[i] + j dt[i]: one vectorised pass, not one per batch
+        counts = n.astype(np.int64)
+        first = np.repeat(np.cumsum(counts) - counts, counts)
+        t = np.repeat(t0, counts) + np.repeat(dt, counts) * (np.arange(first.size) - first)
         v = np.concatenate([np.asarray(s, dtype=np.float64) for s in samples])
         if stride > 1:
             t, v = t[::stride], v[::stride]
