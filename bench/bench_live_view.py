@@ -54,7 +54,7 @@ def cpu_seconds(pid: int) -> float:
 
 
 #: the topics live_view reads from the sim, which the passive reader reads too
-READ_TOPICS = ((ifc.DTE_BATCH, 'std_msgs.msg', 'Float64MultiArray'),
+READ_TOPICS = ((ifc.DTE_BUNDLE, 'std_msgs.msg', 'Float64MultiArray'),
                (ifc.JOINT_STATES, 'sensor_msgs.msg', 'JointState'),
                (ifc.MESH_STATE, 'sensor_msgs.msg', 'JointState'),
                (ifc.CLUTCH_ENGAGED, 'sensor_msgs.msg', 'JointState'))
@@ -151,7 +151,7 @@ def one_run(arm: str, seconds: float, domain: int, tmp: Path, index: int,
     try:
         assert spin_until(params.services_are_ready, 30), 'sim parameter services'
         if with_view:
-            assert spin_until(lambda: node.count_subscribers(f'/{ifc.DTE_BATCH}') >= 1, 30), \
+            assert spin_until(lambda: node.count_subscribers(f'/{ifc.DTE_BUNDLE}') >= 1, 30), \
                 'live_view never subscribed'
             spin_until(lambda: False, 1.0)          # let the match settle
         fut = params.set_parameters([Parameter('paused', value=False)])

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from ..common.interface import (CLOCK, CLUTCH_ENGAGED, CLUTCH_STATES, DIAGNOSTICS, DTE_BATCH,
-                                JOINT_STATES, MESH_STATE, SWEEP_ODTE, SWEEP_POINT,
+                                DTE_BUNDLE, JOINT_STATES, MESH_STATE, SWEEP_ODTE, SWEEP_POINT,
                                 SWEEP_SUMMARY)
 from ..model.params import Param, ParameterError, check_values
 from .layout import COMPRESSIONS
@@ -43,7 +43,7 @@ PARAMETERS: tuple[Param, ...] = (
        "whose name starts with one of these (the sweep results /sweep/odte, /sweep/point, "
        "/sweep/summary). [''] records none"),
     _p('all_topics', False, '-', 'Record every topic discovered on the graph (except '
-       'exclude_topics)'),
+       "exclude_topics, and the sim's dte_bundle: the same batches as dte_batch)"),
     _p('exclude_topics', list(DEFAULT_EXCLUDE), '-', 'Topics never recorded by topic_prefixes '
        'or all_topics'),
     _p('sim_namespace', '', '-', "Namespace of the sim node whose topics are recorded ('' = "
@@ -119,5 +119,7 @@ def make_config(values: Mapping[str, Any], now=None) -> RecorderConfig:
     output = v['output'] or time.strftime('rosbag2_%Y_%m_%d-%H_%M_%S', now)
     return RecorderConfig(
         values=v, bag_path=Path(output).resolve(), namespace=ns, requested=requested,
-        prefixes=[x for x in v['topic_prefixes'] if x], exclude=set(v['exclude_topics']),
+        prefixes=[x for x in v['topic_prefixes'] if x],
+        # dte_bundle repeats dte_batch, and reading it makes the sim build it: only on request
+        exclude=set(v['exclude_topics']) | {f'{ns}/{DTE_BUNDLE}'},
         trusted={f'{ns}/{t}' for t in RIG_TOPICS} | {CLOCK}, dte_topic=f'{ns}/{DTE_BATCH}')

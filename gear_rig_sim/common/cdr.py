@@ -9,6 +9,7 @@ for little endian and 0 for big endian. Alignment is relative to the end of that
   int32 sec, uint32 nanosec.
 - ``dte_batch`` (std_msgs/Float64MultiArray) is walked through its layout (the dimension labels
   are variable-length strings) to the float64 data; only the header values are read.
+  ``dte_bundle`` is read the same way, its dimension sizes splitting the data into batches.
 """
 from __future__ import annotations
 
@@ -38,8 +39,12 @@ def _align(pos: int, n: int) -> int:
     return pos + ((-rel) % n)
 
 
-def _data_start(data):
-    """(endianness, layout.data_offset, value count, byte offset of data[0])."""
+def _data_start(data, sizes: list | None = None):
+    """
+    (endianness, layout.data_offset, value count, byte offset of data[0]).
+
+    ``sizes``, if given, receives each ``layout.dim[i].size``.
+    """
     e = _endian(data)
     u32 = struct.Struct(e + 'I')
     pos = 4
@@ -51,6 +56,8 @@ def _data_start(data):
         (slen,) = u32.unpack_from(data, pos)
         pos += 4 + slen
         pos = _align(pos, 4)
+        if sizes is not None:
+            sizes.append(u32.unpack_from(data, pos)[0])
         pos += 8          # size, stride
     (data_offset,) = u32.unpack_from(data, pos)
     pos += 4
@@ -112,6 +119,28 @@ def split_dte_batch(data):
     if offset < DTE_HEADER_SIZE or offset > values.size:
         raise ValueError(f'data_offset {offset} is not a dte_batch header')
     return values[:offset], values[offset:]
+
+
+def split_dte_bundle(data):
+    """
+    Return (header, samples) of every dte_batch in a serialized ``dte_bundle`` (views, no copy).
+
+    Raises ValueError if the sizes do not add up to the data or a part is not a batch.
+    """
+    import numpy as np
+    sizes: list = []
+    e, data_offset, n, pos = _data_start(data, sizes)
+    if data_offset != 0 or sum(sizes) != n:
+        raise ValueError(f'dimension sizes {sum(sizes)} do not add up to {n} values')
+    values = np.frombuffer(data, dtype=np.dtype(e + 'f8'), count=n, offset=pos)
+    parts, start = [], 0
+    for size in sizes:
+        if size < DTE_HEADER_SIZE:
+            raise ValueError(f'a part of {size} values has no dte_batch header')
+        parts.append((values[start:start + DTE_HEADER_SIZE],
+                      values[start + DTE_HEADER_SIZE:start + size]))
+        start += size
+    return parts
 
 
 def joint_state_fields(data):

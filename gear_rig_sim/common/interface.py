@@ -24,6 +24,13 @@ Topics published by ``sim_node`` (all stamps are sim time):
 ``dte_batch`` (std_msgs/Float64MultiArray)
     every integration step's DTE of one tick, lossless. ``layout.data_offset`` = DTE_HEADER_SIZE
     header values come first (indices ``H_*`` below), then ``layout.dim[0].size`` DTE samples [m].
+``dte_bundle`` (std_msgs/Float64MultiArray)
+    the same ``dte_batch`` messages, several in one, for a reader that wants fewer, bigger
+    messages (``live_view``): every reader that sleeps between messages costs the sim a wake
+    per message. Published only while something subscribes, at most every BUNDLE_PERIOD of
+    wall time, and at once when the sim pauses or steps. ``layout.data_offset`` is 0 and
+    ``layout.dim[i]`` (label ``dte_batch``) has the ``size`` of the i-th batch's data, header
+    included, which follow one another in ``data``. Not recorded: the bag has ``dte_batch``.
 ``/clock`` (rosgraph_msgs/Clock), ``/diagnostics`` (diagnostic_msgs/DiagnosticArray).
 
 Topics published by ``sweep_node`` (relative names, so under its namespace): ``sweep/odte``
@@ -40,6 +47,7 @@ MESH_STATE = 'mesh_state'
 CLUTCH_STATES = 'clutch_states'
 CLUTCH_ENGAGED = 'clutch_engaged'
 DTE_BATCH = 'dte_batch'
+DTE_BUNDLE = 'dte_bundle'
 CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
 SWEEP_ODTE = 'sweep/odte'
@@ -76,6 +84,12 @@ H_END_STATE = 16          # 6 values: the kernel state at the end of the tick, [
 H_END_CLOCK = 22          # 4 values: the kernel clock there, [mesh phase [cycles], mesh frequency,
 #                           its target [Hz], global step count]
 DTE_HEADER_SIZE = 26
+
+# --- dte_bundle: when the batches gathered go out ---
+BUNDLE_PERIOD = 0.02      # wall seconds from a bundle's first batch to its sending, at most
+BUNDLE_MAX_BATCHES = 48   # batches in one bundle, at most
+BUNDLE_MAX_VALUES = 200_000   # float64 values in one bundle (1.6 MB), at most; a bigger batch
+#                               goes alone
 
 # --- sim control replies (the std_srvs/Trigger message of ~/pause, ~/play, ~/step, ~/reset) ---
 # The message is a JSON object, so that a client reads the outcome and its numbers as data:

@@ -6,8 +6,9 @@ live_view: the running rig in Rerun, through the same mapping and blueprint as `
     ros2 run gear_rig_sim live_view --serve-web                   # a browser on a headless box
     ros2 run gear_rig_sim live_view --save run.rrd                # a file (combines with any)
 
-It subscribes to the sim's topics (``dte_batch`` and the JointState topics as serialized bytes,
-decoded with :mod:`gear_rig_sim.common.cdr`), the sweep's ``sweep/odte`` and the sim node's
+It subscribes to the sim's topics (``dte_bundle``, the sim's ``dte_batch`` messages a few at a
+time, and the JointState topics, as serialized bytes decoded with
+:mod:`gear_rig_sim.common.cdr`), the sweep's ``sweep/odte`` and the sim node's
 ``/parameter_events``, and every ``--flush-period`` logs what arrived through
 :class:`gear_rig_sim.viz.rerun_map.RigMap` (columns, not one call a sample). The rig's topics
 are read by a hidden node that no executor waits on: DDS keeps their messages (up to 1000 a
@@ -214,7 +215,7 @@ class LiveView(Node):
                                      self.process)
 
         # queues filled by the intake timer, emptied by the flush timer
-        self._q = {k: [] for k in (ifc.DTE_BATCH, ifc.JOINT_STATES, ifc.MESH_STATE,
+        self._q = {k: [] for k in (ifc.DTE_BUNDLE, ifc.JOINT_STATES, ifc.MESH_STATE,
                                    ifc.CLUTCH_ENGAGED, ifc.SWEEP_ODTE)}
         self._readers = []
         self._intake = self._intake_node()
@@ -224,7 +225,7 @@ class LiveView(Node):
         deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE if opts.reliable
                           else ReliabilityPolicy.BEST_EFFORT)
         for kind, mtype, topic in (
-                (ifc.DTE_BATCH, Float64MultiArray, f'{ns}/{ifc.DTE_BATCH}'),
+                (ifc.DTE_BUNDLE, Float64MultiArray, f'{ns}/{ifc.DTE_BUNDLE}'),
                 (ifc.JOINT_STATES, JointState, f'{ns}/{ifc.JOINT_STATES}'),
                 (ifc.MESH_STATE, JointState, f'{ns}/{ifc.MESH_STATE}'),
                 (ifc.CLUTCH_ENGAGED, JointState, f'{ns}/{ifc.CLUTCH_ENGAGED}'),
@@ -421,7 +422,7 @@ class LiveView(Node):
             for kind in (ifc.JOINT_STATES, ifc.CLUTCH_ENGAGED, ifc.MESH_STATE):
                 if kind in q:
                     m.joint_state_bytes(kind, q[kind])
-            raws = q.get(ifc.DTE_BATCH)
+            raws = q.get(ifc.DTE_BUNDLE)
             if raws and not self._started:
                 self._started = True
                 first = float64_multiarray_header(raws[0])
@@ -435,7 +436,8 @@ class LiveView(Node):
                            'and max of every k steps')
             if raws:
                 frames = max(1, int(math.ceil(MAX_GEAR_FPS * max(wall, 1e-3))))
-                self._logged += m.dte_batch_bytes(raws, minmax=self.k, max_frames=frames)
+                self._logged += m.dte_batch_bytes(raws, bundles=True, minmax=self.k,
+                                                  max_frames=frames)
                 self._samples = m.samples_in
             if ifc.SWEEP_ODTE in q:
                 m.odte(odte_rows_from_bytes(q[ifc.SWEEP_ODTE]))

@@ -1,8 +1,8 @@
 """
 sim_node's messages, built from the rig's state.
 
-The dte_batch, the four state topics and /diagnostics. Layouts and names are in
-:mod:`gear_rig_sim.common.interface`.
+The dte_batch (and the dte_bundle that gathers batches), the four state topics and
+/diagnostics. Layouts and names are in :mod:`gear_rig_sim.common.interface`.
 """
 from __future__ import annotations
 
@@ -61,6 +61,50 @@ def dte_batch_message(*, sequence: int, first_step: int, first_ns: int, dt: floa
     data.frombytes(dte[:n].tobytes())
     msg.data = data
     return msg
+
+
+class DteBundle:
+    """
+    ``dte_batch`` messages gathered into one ``dte_bundle`` (the layout is in ``interface``).
+
+    :meth:`add` keeps a batch's data; :meth:`due` says when the gathered ones must go: the first
+    of them waited BUNDLE_PERIOD of wall time, or the bundle is full. :meth:`take` returns the
+    message and starts the next bundle.
+    """
+
+    def __init__(self):
+        self._parts: list = []
+        self._values = 0
+        self._since = 0.0
+
+    def __len__(self) -> int:
+        return len(self._parts)
+
+    def add(self, batch: Float64MultiArray, now: float) -> None:
+        if not self._parts:
+            self._since = now
+        self._parts.append(batch.data)
+        self._values += len(batch.data)
+
+    def due(self, now: float) -> bool:
+        return bool(self._parts) and (
+            now - self._since >= ifc.BUNDLE_PERIOD or len(self._parts) >= ifc.BUNDLE_MAX_BATCHES
+            or self._values >= ifc.BUNDLE_MAX_VALUES)
+
+    def take(self) -> Float64MultiArray | None:
+        """Return the bundle of the batches added since the last call (None if there are none)."""
+        if not self._parts:
+            return None
+        parts, self._parts, self._values = self._parts, [], 0
+        msg = Float64MultiArray()
+        msg.layout.dim = [MultiArrayDimension(label='dte_batch', size=len(d), stride=len(d))
+                          for d in parts]
+        msg.layout.data_offset = 0
+        data = array.array('d')
+        for d in parts:
+            data.extend(d)
+        msg.data = data
+        return msg
 
 
 def state_messages(o: np.ndarray, model: GearPair, ns: int):

@@ -33,8 +33,8 @@ from ..model.metrics import new_accumulator
 from ..model.params import BY_NAME, PARAMETERS, ParameterError
 from ..model.rig import NumericalFault, Rig
 from .ros_params import NamesUnknownParameters, check_set, coerce_types, declare_table
-from .sim_messages import (SimStatus, diagnostics_message, dte_batch_message, stamp,
-                           state_messages)
+from .sim_messages import (DteBundle, SimStatus, diagnostics_message, dte_batch_message,
+                           stamp, state_messages)
 from .startup import run_node
 
 #: In fast mode one timer callback runs ticks for at most this long, so services and parameter
@@ -100,6 +100,10 @@ class SimNode(NamesUnknownParameters, Node):
         self._pub_clutch = self.create_publisher(JointState, ifc.CLUTCH_STATES, qos)
         self._pub_engaged = self.create_publisher(JointState, ifc.CLUTCH_ENGAGED, qos)
         self._pub_dte = self.create_publisher(Float64MultiArray, ifc.DTE_BATCH, qos)
+        # the same batches, a few a message, built only while something reads them
+        self._pub_bundle = self.create_publisher(Float64MultiArray, ifc.DTE_BUNDLE, qos)
+        self._bundle = DteBundle()
+        self._bundle_wanted = False
         self._pub_clock = self.create_publisher(Clock, ifc.CLOCK, qos)
         self._pub_diag = self.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS, qos)
 
@@ -227,6 +231,7 @@ class SimNode(NamesUnknownParameters, Node):
 
     # ------------------------------------------------------------------ stepping
     def _schedule(self) -> None:
+        self._send_bundle()                   # a pause or a new pace: nothing waits
         if self._tick_timer is not None:
             self.destroy_timer(self._tick_timer)
             self._tick_timer = None
@@ -241,6 +246,7 @@ class SimNode(NamesUnknownParameters, Node):
     def _on_timer(self) -> None:
         if self._values['paused'] or self._fault:
             return
+        self._want_bundle()
         rtf = self._values['real_time_factor']
         if rtf == 0:
             end = time.monotonic() + FAST_SLICE_S
@@ -274,6 +280,7 @@ class SimNode(NamesUnknownParameters, Node):
             self._fault = (f'{exc} (+{exc.steps_done} steps into tick {self._tick + 1}); '
                            'reset to recover')
             self.get_logger().error('numerical fault: ' + self._fault)
+            self._send_bundle()
             self._publish_diagnostics()
             return False
         first_step = self._steps + 1
@@ -298,11 +305,29 @@ class SimNode(NamesUnknownParameters, Node):
 
     # ------------------------------------------------------------------ publishing
     def _publish_batch(self, first_step, first_ns, tick, acc):
-        self._pub_dte.publish(dte_batch_message(
+        batch = dte_batch_message(
             sequence=self._tick, first_step=first_step, first_ns=first_ns,
             dt=self._values['dt'], tick=tick, revision=self._applied_revision,
             half_backlash=self._model.half_backlash, acc=acc, epoch=self._epoch,
-            rig=self._rig, dte=self._dte[:tick.steps]))
+            rig=self._rig, dte=self._dte[:tick.steps])
+        self._pub_dte.publish(batch)
+        if self._bundle_wanted:
+            now = time.monotonic()
+            self._bundle.add(batch, now)
+            if self._bundle.due(now):
+                self._send_bundle()
+
+    def _want_bundle(self) -> None:
+        """Gather batches into dte_bundle only while it has a reader."""
+        self._bundle_wanted = self._pub_bundle.get_subscription_count() > 0
+        if not self._bundle_wanted:
+            self._send_bundle()
+
+    def _send_bundle(self) -> None:
+        """Publish the batches gathered so far as one dte_bundle (nothing if there are none)."""
+        msg = self._bundle.take()
+        if msg is not None:
+            self._pub_bundle.publish(msg)
 
     def _publish_states(self) -> None:
         self._states_tick = self._tick
@@ -380,6 +405,7 @@ class SimNode(NamesUnknownParameters, Node):
         if self._fault:
             return self._reply(response, ifc.REPLY_FAULT, f'fault: {self._fault}')
         n = self._values['step_ticks']
+        self._want_bundle()
         for i in range(n):
             if not self._run_tick():
                 return self._reply(response, ifc.REPLY_FAULT,
@@ -387,10 +413,12 @@ class SimNode(NamesUnknownParameters, Node):
         if self._states_tick != self._tick:
             self._publish_states()
             self._publish_clock()
+        self._send_bundle()
         return self._reply(response, ifc.REPLY_OK, f'stepped {n} ticks to tick {self._tick}, '
                            f'sim time {self._sim_ns * 1e-9:.6f} s')
 
     def _srv_reset(self, request, response):
+        self._send_bundle()
         self._apply_pending()
         self._reinitialise('reset')
         self._publish_states()

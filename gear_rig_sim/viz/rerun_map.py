@@ -35,11 +35,12 @@ With a sweep's side file, ``replay`` adds ``/spectrum/...`` and ``/events/sweep`
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 
 from ..common import interface as ifc
-from ..common.cdr import joint_state_fields, split_dte_batch
+from ..common.cdr import joint_state_fields, split_dte_batch, split_dte_bundle
 from .rerun_layout import (APP_ID, DIRECTION_COLORS, DTE_COLOR, EVENTS, FREQ_TIMELINE,
                            JOINT_COLORS, PARAMETERS, TIMELINE, blueprint)
 from .rerun_pictures import GearAnimation, sweep_picture
@@ -220,17 +221,22 @@ class RigMap:
                 self.out.log(e, clear)
 
     # --- DTE batches ---
-    def dte_batch_bytes(self, raws, **kwargs):
-        """:meth:`dte_batches` from serialized dte_batch messages (malformed ones skipped)."""
+    def dte_batch_bytes(self, raws, bundles: bool = False, **kwargs):
+        """
+        :meth:`dte_batches` from serialized dte_batch messages (malformed ones skipped).
+
+        With ``bundles`` the messages are ``dte_bundle``: each holds several batches.
+        """
         heads, samples = [], []
         for raw in raws:
             try:
-                h, s = split_dte_batch(raw)
-            except (ValueError, IndexError):
+                parts = split_dte_bundle(raw) if bundles else [split_dte_batch(raw)]
+            except (ValueError, IndexError, struct.error):
                 continue
-            if h.size >= ifc.DTE_HEADER_SIZE:
-                heads.append(h[:ifc.DTE_HEADER_SIZE])
-                samples.append(s)
+            for h, s in parts:
+                if h.size >= ifc.DTE_HEADER_SIZE:
+                    heads.append(h[:ifc.DTE_HEADER_SIZE])
+                    samples.append(s)
         return self.dte_batches(heads, samples, **kwargs)
 
     def dte_batches(self, heads, samples, stride: int = 1, minmax: int = 1,

@@ -329,9 +329,9 @@ def test_remaps_reach_the_hidden_intake_node_that_reads_the_rig(
         procs, probe, ros_env, tmp_path):
     """The rig's readers sit on a node of their own; ``-r`` remaps still decide what it reads."""
     rrd = tmp_path / 'live.rrd'
-    sim(procs, ros_env, tmp_path, 'clutch_config:=CI', remaps=['dte_batch:=dte_elsewhere'])
+    sim(procs, ros_env, tmp_path, 'clutch_config:=CI', remaps=['dte_bundle:=dte_elsewhere'])
     view = live_view(procs, ros_env, tmp_path, '--save', rrd, '--ros-args', '-r',
-                     '__node:=viewer_a', '-r', '/dte_batch:=/dte_elsewhere')
+                     '__node:=viewer_a', '-r', '/dte_bundle:=/dte_elsewhere')
     assert receiving(probe, view)
 
     def names():
@@ -522,7 +522,8 @@ def recorded_run(tmp_path_factory, ros_domain_id):
         simp = Proc([installed_executable('sim_node'), '--ros-args', '-p', 'clutch_config:=CI',
                      '-p', 'excitation:=driver'], env, tmp / 'sim.log')
         started.append(simp)
-        assert probe.spin(lambda: probe.subscribers() >= 2), rec.log() + view.log()
+        assert probe.spin(lambda: probe.subscribers() >= 1 and probe.subscribers(
+            f'/{ifc.DTE_BUNDLE}') >= 1), rec.log() + view.log()
         assert receiving(probe, view)
         # and the recorder too (then its /parameter_events is matched with the sim as well)
         from diagnostic_msgs.msg import DiagnosticArray

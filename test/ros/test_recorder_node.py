@@ -229,8 +229,12 @@ def test_all_topics_records_what_is_discovered_except_the_excluded(rclpy_context
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import String
+    from std_msgs.msg import Float64MultiArray
     pub_node = rclpy.create_node('fake_publisher', context=rclpy_context)
     late = pub_node.create_publisher(String, '/some/other_topic', 10)
+    # the sim's dte_bundle repeats dte_batch: not recorded, not even subscribed (a reader makes
+    # the sim build it)
+    pub_node.create_publisher(Float64MultiArray, '/dte_bundle', 10)
     rec = make_recorder(rclpy_context, tmp_path / 'bag', all_topics=True, discovery_period=0.1,
                         diagnostics_period=0.0)
     ex = SingleThreadedExecutor(context=rclpy_context)
@@ -243,6 +247,8 @@ def test_all_topics_records_what_is_discovered_except_the_excluded(rclpy_context
     assert spin_until(ex, lambda: rec.topics['/some/other_topic'].count == 5, TIMEOUT)
     summary = rec.close()
     assert '/rosout' not in summary['topics'] and '/parameter_events' not in summary['topics']
+    assert '/dte_bundle' not in summary['topics']
+    assert pub_node.count_subscribers('/dte_bundle') == 0
     msgs, _ = read_with_rosbags(tmp_path / 'bag')
     assert [m.data for _, m in msgs['/some/other_topic']] == [f'hello {i}' for i in range(5)]
     ex.shutdown()
