@@ -60,8 +60,8 @@ READ_TOPICS = ((ifc.DTE_BUNDLE, 'std_msgs.msg', 'Float64MultiArray'),
                (ifc.CLUTCH_ENGAGED, 'sensor_msgs.msg', 'JointState'))
 
 
-def passive_reader() -> int:
-    """Read live_view's topics as it does (best effort, depth 1000, niced, 20 ms), keep none."""
+def passive_reader(topics=READ_TOPICS) -> int:
+    """Read ``topics`` as live_view reads its own (best effort, depth 1000, niced, 20 ms)."""
     import importlib
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -70,7 +70,7 @@ def passive_reader() -> int:
     node = rclpy.create_node('_bench_passive_reader')
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
     subs = []
-    for topic, module, name in READ_TOPICS:
+    for topic, module, name in topics:
         mtype = getattr(importlib.import_module(module), name)
         subs.append((node.create_subscription(mtype, '/' + topic, lambda raw: None, qos,
                                               raw=True), mtype))

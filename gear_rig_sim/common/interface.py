@@ -26,8 +26,8 @@ Topics published by ``sim_node`` (all stamps are sim time):
     header values come first (indices ``H_*`` below), then ``layout.dim[0].size`` DTE samples [m].
 ``dte_bundle`` (std_msgs/Float64MultiArray)
     the same ``dte_batch`` messages, several in one, for a reader that wants fewer, bigger
-    messages (``live_view``): every reader that sleeps between messages costs the sim a wake
-    per message. Published only while something subscribes, at most every BUNDLE_PERIOD of
+    messages (``live_view``): every message sent to a reader costs the sim time in ``publish``
+    (docs/sim_node.md). Published only while something subscribes, at most every BUNDLE_PERIOD of
     wall time, and at once when the sim pauses or steps. ``layout.data_offset`` is 0 and
     ``layout.dim[i]`` (label ``dte_batch``) has the ``size`` of the i-th batch's data, header
     included, which follow one another in ``data``. Not recorded: the bag has ``dte_batch``.
