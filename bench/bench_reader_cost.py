@@ -60,15 +60,11 @@ def one_run(arm: str, seconds: float, domain: int) -> dict:
     from rclpy.parameter import Parameter
     from gear_rig_sim.nodes.sim_node import SimNode
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    rd = None
-    if arm != 'none':
-        rd = subprocess.Popen([sys.executable, __file__, '--reader', arm], env=env,
-                              stdout=subprocess.DEVNULL)
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, domain_id=domain)
     overrides = [Parameter('real_time_factor', value=0.0), Parameter('paused', value=True),
                  Parameter('clutch_config', value='CB'), Parameter('excitation', value='driver'),
                  Parameter('mesh_frequency', value=2500.0)]
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=domain)
     node = SimNode(context=ctx, parameter_overrides=overrides)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
@@ -77,7 +73,12 @@ def one_run(arm: str, seconds: float, domain: int) -> dict:
         end = time.monotonic() + s
         while time.monotonic() < end and not until():
             ex.spin_once(timeout_sec=0.05)
+    rd = None
     try:
+        # started inside the try, so that the finally stops it whatever fails
+        if arm != 'none':
+            rd = subprocess.Popen([sys.executable, __file__, '--reader', arm], env=env,
+                                  stdout=subprocess.DEVNULL)
         if rd is not None:
             spin_for(30, lambda: node.count_subscribers('/' + arm) >= 1)
             assert node.count_subscribers('/' + arm) >= 1, f'the {arm} reader never matched'
